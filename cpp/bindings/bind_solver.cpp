@@ -1,0 +1,97 @@
+// Bindings of the local solver and of given frictional contact problems (fclib).
+#include <pybind11/eigen.h>
+#include <pybind11/numpy.h>
+#include <pybind11/stl.h>
+
+#include "bindings.hpp"
+#include "grainbreak/frictional_problem.hpp"
+#include "grainbreak/local_solver.hpp"
+
+namespace py = pybind11;
+using namespace grainbreak;
+
+namespace grainbreak_bindings {
+
+namespace {
+
+template <typename T>
+std::vector<T> to_vector(const py::array_t<T, py::array::c_style | py::array::forcecast>& a) {
+  return std::vector<T>(a.data(), a.data() + a.size());
+}
+
+FrictionProblemData make_problem(py::array_t<int, py::array::c_style | py::array::forcecast> row_ptr,
+                                 py::array_t<int, py::array::c_style | py::array::forcecast> col_index,
+                                 py::array_t<double, py::array::c_style | py::array::forcecast> values,
+                                 py::array_t<double, py::array::c_style | py::array::forcecast> q,
+                                 py::array_t<double, py::array::c_style | py::array::forcecast> mu) {
+  FrictionProblemData p;
+  p.contacts = int(mu.size());
+  p.row_ptr = to_vector(row_ptr);
+  p.col_index = to_vector(col_index);
+  p.values = to_vector(values);
+  p.q = to_vector(q);
+  p.mu = to_vector(mu);
+  validate(p);
+  return p;
+}
+
+}  // namespace
+
+void bind_solver(py::module_& m) {
+  m.def(
+      "solve_local_coulomb",
+      [](const Mat3& W, const Vec3& q, double mu) {
+        Vec3 r;
+        const ContactStatus s = solve_local_coulomb(W, q, mu, r);
+        return py::make_tuple(r, int(s));
+      },
+      py::arg("W"), py::arg("q"), py::arg("mu"),
+      "Exact solution r of one 3x3 Signorini-Coulomb problem u = W r + q; returns (r, status) "
+      "with status 0 open, 1 stick, 2 slide.");
+
+  m.def(
+      "solve_frictional_problem",
+      [](py::array_t<int, py::array::c_style | py::array::forcecast> row_ptr,
+         py::array_t<int, py::array::c_style | py::array::forcecast> col_index,
+         py::array_t<double, py::array::c_style | py::array::forcecast> values,
+         py::array_t<double, py::array::c_style | py::array::forcecast> q,
+         py::array_t<double, py::array::c_style | py::array::forcecast> mu, double tolerance,
+         int max_iterations, py::object r0) {
+        const FrictionProblemData p = make_problem(row_ptr, col_index, values, q, mu);
+        std::vector<double> r;
+        if (!r0.is_none()) r = to_vector(py::array_t<double, py::array::c_style | py::array::forcecast>(r0));
+        SolveInfo info;
+        {
+          py::gil_scoped_release release;
+          info = solve_nlgs(p, r, tolerance, max_iterations);
+        }
+        const std::vector<double> u = velocity(p, r);
+        py::dict d;
+        d["error"] = info.error;
+        d["iterations"] = info.iterations;
+        d["converged"] = info.converged;
+        d["seconds"] = info.seconds;
+        return py::make_tuple(py::array_t<double>(r.size(), r.data()),
+                              py::array_t<double>(u.size(), u.data()), d);
+      },
+      py::arg("row_ptr"), py::arg("col_index"), py::arg("values"), py::arg("q"), py::arg("mu"),
+      py::arg("tolerance"), py::arg("max_iterations"), py::arg("r0") = py::none(),
+      "NLGS on u = W r + q with W in CSR form; returns (r, u, info).");
+
+  m.def(
+      "frictional_error",
+      [](py::array_t<int, py::array::c_style | py::array::forcecast> row_ptr,
+         py::array_t<int, py::array::c_style | py::array::forcecast> col_index,
+         py::array_t<double, py::array::c_style | py::array::forcecast> values,
+         py::array_t<double, py::array::c_style | py::array::forcecast> q,
+         py::array_t<double, py::array::c_style | py::array::forcecast> mu,
+         py::array_t<double, py::array::c_style | py::array::forcecast> r) {
+        const FrictionProblemData p = make_problem(row_ptr, col_index, values, q, mu);
+        if (long(r.size()) != 3L * p.contacts) throw InputError("frictional_error: r has wrong length");
+        return frictional_error(p, to_vector(r));
+      },
+      py::arg("row_ptr"), py::arg("col_index"), py::arg("values"), py::arg("q"), py::arg("mu"),
+      py::arg("r"), "MODEL.md §6 relative error of r for u = W r + q (W in CSR form).");
+}
+
+}  // namespace grainbreak_bindings

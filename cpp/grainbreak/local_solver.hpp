@@ -1,0 +1,21 @@
+// The exact 3x3 Signorini-Coulomb problem of one contact point (MODEL.md §4, §6).
+#pragma once
+#include "grainbreak/types.hpp"
+
+namespace grainbreak {
+
+enum class ContactStatus : int8_t { open = 0, stick = 1, slide = 2 };
+
+// Solves  u = W r + q,  0 <= r_n _|_ u_n >= 0,  |r_t| <= mu r_n,  r_t = -mu r_n u_t/|u_t| if u_t != 0,
+// with W symmetric positive definite (normal component first). Returns the status; r is exact to
+// round-off (open / stick in closed form, slide by a safeguarded Newton iteration on the slip angle).
+ContactStatus solve_local_coulomb(const Mat3& W, const Vec3& q, double mu, Vec3& r);
+
+// Squared norm of Siconos' natural-map residual of one point (fc3d_compute_error, MODEL.md §6):
+// e = r - P_K(r - (u + mu |u_t| e_n)).
+double local_error_squared(const Vec3& r, const Vec3& u, double mu);
+
+// Projection onto the cone K = {|r_t| <= mu r_n}.
+Vec3 project_on_cone(const Vec3& r, double mu);
+
+}  // namespace grainbreak

@@ -1,0 +1,4 @@
+"""grainbreak: crushable polyhedral grains under Non-Smooth Contact Dynamics."""
+from . import _core
+
+__version__ = "0.1.0"
