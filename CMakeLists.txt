@@ -24,7 +24,7 @@ file(GLOB GRAINBREAK_CORE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/
 add_library(grainbreak_core STATIC ${GRAINBREAK_CORE_SOURCES})
 target_include_directories(grainbreak_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/cpp)
 target_link_libraries(grainbreak_core PUBLIC Eigen3::Eigen PRIVATE CGAL::CGAL)
-target_compile_options(grainbreak_core PRIVATE -Wall -Wextra)
+target_compile_options(grainbreak_core PRIVATE -Wall -Wextra -Wno-maybe-uninitialized)
 if(GRAINBREAK_NATIVE)
   target_compile_options(grainbreak_core PUBLIC -march=native)
 endif()

@@ -147,7 +147,11 @@ ContactStatus solve_local_coulomb(const Mat3& W, const Vec3& q, double mu, Vec3&
   }
   // Stick: u = 0.
   const Vec3 stick = -W.ldlt().solve(q);
-  if (stick[0] > 0 && std::hypot(stick[1], stick[2]) <= mu * stick[0]) {
+  // (The residual check rejects pseudo-solutions when W is singular, e.g. for a body whose
+  // tangential motion is imposed.)
+  const double residual = (W * stick + q).norm();
+  if (stick[0] > 0 && std::hypot(stick[1], stick[2]) <= mu * stick[0] &&
+      residual <= 1e-10 * (q.norm() + W.norm() * stick.norm())) {
     r = stick;
     return ContactStatus::stick;
   }

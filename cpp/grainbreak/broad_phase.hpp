@@ -1,0 +1,88 @@
+// Broad phase: candidate pairs whose enlarged bounding boxes overlap, in time linear in the bodies.
+#pragma once
+#include <cstdint>
+#include <utility>
+#include <vector>
+
+#include "grainbreak/types.hpp"
+
+namespace grainbreak {
+
+struct Aabb {
+  Vec3 lo, hi;
+  bool overlaps(const Aabb& o) const {
+    return lo.x() <= o.hi.x() && o.lo.x() <= hi.x() && lo.y() <= o.hi.y() && o.lo.y() <= hi.y() &&
+           lo.z() <= o.hi.z() && o.lo.z() <= hi.z();
+  }
+};
+
+// Uniform hash grid, rebuilt every step. Cell size follows the median box; boxes spanning many
+// cells (walls, plates) are kept aside and tested against every box. Each overlapping pair (i < j)
+// is reported once; pairs where skip(i, j) is true are never reported.
+class BroadPhase {
+ public:
+  template <typename Skip>
+  void find_pairs(const std::vector<Aabb>& boxes, Skip skip, std::vector<std::pair<int, int>>& pairs);
+
+ private:
+  struct Entry {
+    int body;
+    int32_t cell[3];
+  };
+  void build(const std::vector<Aabb>& boxes);
+  bool cell_range(const Aabb& b, int32_t lo[3], int32_t hi[3]) const;
+  uint32_t bucket(const int32_t c[3]) const {
+    const uint32_t h = uint32_t(c[0]) * 73856093u ^ uint32_t(c[1]) * 19349663u ^ uint32_t(c[2]) * 83492791u;
+    return h & (num_buckets_ - 1);
+  }
+
+  double inv_cell_ = 1;
+  Vec3 origin_ = Vec3::Zero();
+  uint32_t num_buckets_ = 1;
+  std::vector<int> large_;            // bodies kept out of the grid
+  std::vector<char> is_large_;
+  std::vector<uint32_t> bucket_start_;  // num_buckets + 1
+  std::vector<Entry> entries_;          // grouped by bucket
+  std::vector<uint32_t> scratch_bucket_;
+};
+
+template <typename Skip>
+void BroadPhase::find_pairs(const std::vector<Aabb>& boxes, Skip skip, std::vector<std::pair<int, int>>& pairs) {
+  pairs.clear();
+  build(boxes);
+  const int n = int(boxes.size());
+  int32_t lo[3], hi[3], c[3];
+  for (int i = 0; i < n; ++i) {
+    if (is_large_[i]) continue;
+    cell_range(boxes[i], lo, hi);
+    for (c[0] = lo[0]; c[0] <= hi[0]; ++c[0])
+      for (c[1] = lo[1]; c[1] <= hi[1]; ++c[1])
+        for (c[2] = lo[2]; c[2] <= hi[2]; ++c[2]) {
+          const uint32_t b = bucket(c);
+          for (uint32_t e = bucket_start_[b]; e < bucket_start_[b + 1]; ++e) {
+            const Entry& en = entries_[e];
+            const int j = en.body;
+            if (j <= i || en.cell[0] != c[0] || en.cell[1] != c[1] || en.cell[2] != c[2]) continue;
+            if (!boxes[i].overlaps(boxes[j])) continue;
+            // Report only from the cell holding the lower corner of the two boxes' intersection.
+            const Aabb& a = boxes[i];
+            const Aabb& o = boxes[j];
+            const Vec3 corner = a.lo.cwiseMax(o.lo);
+            bool home = true;
+            for (int k = 0; k < 3 && home; ++k)
+              home = std::max(lo[k], int32_t(std::floor((corner[k] - origin_[k]) * inv_cell_))) == c[k];
+            if (home && !skip(i, j)) pairs.emplace_back(i, j);
+          }
+        }
+  }
+  // Large bodies against everything.
+  for (int l : large_)
+    for (int j = 0; j < n; ++j) {
+      if (j == l || (is_large_[j] && j < l)) continue;
+      if (!boxes[l].overlaps(boxes[j])) continue;
+      const int a = std::min(l, j), b = std::max(l, j);
+      if (!skip(a, b)) pairs.emplace_back(a, b);
+    }
+}
+
+}  // namespace grainbreak

@@ -1,0 +1,68 @@
+// NLGS sweeps on body velocities (never assembling the global Delassus matrix).
+#include "grainbreak/nlgs.hpp"
+
+#include <cmath>
+
+namespace grainbreak {
+
+namespace {
+
+inline Vec3 local_velocity(const ContactRow& row, const std::vector<Vec6>& v) {
+  Vec3 u = Vec3::Zero();
+  if (row.a_moves) u.noalias() += row.Ja * v[row.a];
+  if (row.b_moves) u.noalias() += row.Jb * v[row.b];
+  return u;
+}
+
+}  // namespace
+
+double nlgs_error(const std::vector<ContactRow>& rows, const std::vector<Vec6>& v) {
+  double sum = 0, qq = 0, rr = 0, uu = 0;
+  for (const ContactRow& row : rows) {
+    const Vec3 u = local_velocity(row, v);
+    Vec3 r = row.r, q = row.q;
+    if (row.shift != 0) {
+      // Bond point: shifted impulse r~ = r + s e_n, and q~ = q - s W e_n keeps u = W r~ + q~.
+      r[0] += row.shift;
+      q -= row.shift * row.W.col(0);
+    }
+    sum += local_error_squared(r, u, row.mu);
+    qq += q.squaredNorm();
+    rr += r.squaredNorm();
+    uu += u.squaredNorm();
+  }
+  const double scale = std::sqrt(std::max({qq, rr, uu}));
+  return scale > 0 ? std::sqrt(sum) / scale : std::sqrt(sum);
+}
+
+NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const NlgsSettings& settings) {
+  NlgsResult result;
+  if (rows.empty()) return result;
+  result.error = nlgs_error(rows, v);
+  while (result.error > settings.tolerance && result.iterations < settings.max_iterations) {
+    for (ContactRow& row : rows) {
+      // Local problem u = W r + q_loc with the other points' impulses frozen.
+      const Vec3 u = local_velocity(row, v);
+      Vec3 qloc = u - row.W * row.r;
+      Vec3 r;
+      if (row.shift == 0) {
+        row.status = solve_local_coulomb(row.W, qloc, row.mu, r);
+      } else {
+        qloc -= row.shift * row.W.col(0);
+        row.status = solve_local_coulomb(row.W, qloc, row.mu, r);
+        r[0] -= row.shift;
+      }
+      const Vec3 dr = r - row.r;
+      row.r = r;
+      if (row.a_responds) v[row.a].noalias() += row.Ga * dr;
+      if (row.b_responds) v[row.b].noalias() += row.Gb * dr;
+    }
+    ++result.iterations;
+    result.error = nlgs_error(rows, v);
+    if (!std::isfinite(result.error)) break;
+  }
+  result.converged = result.error <= settings.tolerance;
+  return result;
+}
+
+}  // namespace grainbreak

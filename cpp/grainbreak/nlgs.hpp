@@ -1,0 +1,47 @@
+// Nonlinear Gauss-Seidel over the contact and bond points of a World step (MODEL.md §6).
+#pragma once
+#include <vector>
+
+#include "grainbreak/local_solver.hpp"
+
+namespace grainbreak {
+
+using Mat36 = Eigen::Matrix<double, 3, 6>;
+using Mat63 = Eigen::Matrix<double, 6, 3>;
+
+// One point of the step's problem: u = Ja va + Jb vb (local frame n, t1, t2), v += G dr.
+struct ContactRow {
+  int a = -1, b = -1;         // bodies (A gets -impulse, B +impulse)
+  bool a_moves = false, b_moves = false;        // body velocity may be non-zero
+  bool a_responds = false, b_responds = false;  // body velocity changes with impulses
+  Mat36 Ja, Jb;               // local velocity Jacobians
+  Mat63 Ga, Gb;               // M^-1 J^T: velocity change per unit local impulse
+  Mat3 W;                     // Delassus block of this point
+  Vec3 q = Vec3::Zero();      // free local velocity, plus max(0, gap)/h on the normal
+  Vec3 r = Vec3::Zero();      // impulse (n, t1, t2), warm-started
+  double mu = 0;              // friction (bond: c_t / c_n)
+  double shift = 0;           // bond: c_n S h (tension it can carry, as an impulse); 0 for contacts
+  ContactStatus status = ContactStatus::open;
+};
+
+// Solver settings with their defaults.
+struct NlgsSettings {
+  double tolerance = 1e-4;   // on the MODEL.md §6 error
+  int max_iterations = 1000;  // sweeps
+};
+
+struct NlgsResult {
+  int iterations = 0;
+  double error = 0;
+  bool converged = true;
+};
+
+// Sweeps until the error is below tolerance; velocities (6 per body: linear, angular) are updated
+// in place. Rows of fixed-fixed pairs must not be given.
+NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& velocities,
+                      const NlgsSettings& settings);
+
+// MODEL.md §6 error of the current impulses and velocities (shifted variables on bond points).
+double nlgs_error(const std::vector<ContactRow>& rows, const std::vector<Vec6>& velocities);
+
+}  // namespace grainbreak

@@ -1,0 +1,437 @@
+// Moreau-Jean theta-scheme step: free velocities, detection at q_m, NLGS, update.
+#include "grainbreak/world.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+
+namespace grainbreak {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double seconds_since(Clock::time_point t0) {
+  return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+// Rotation by the world-frame vector phi (angle |phi| about phi/|phi|), applied before q.
+Quat rotate(const Quat& q, const Vec3& phi) {
+  const double angle = phi.norm();
+  if (angle == 0) return q;
+  return (Quat(Eigen::AngleAxisd(angle, phi / angle)) * q).normalized();
+}
+
+// Deterministic orthonormal tangents (t1, t2) with n x t1 = t2.
+void tangent_basis(const Vec3& n, Vec3& t1, Vec3& t2) {
+  // Frisvad-type construction, robust for every unit n (Duff et al. 2017, JCGT 6(1)).
+  const double sign = std::copysign(1.0, n.z());
+  const double a = -1.0 / (sign + n.z());
+  const double b = n.x() * n.y() * a;
+  t1 = Vec3(1.0 + sign * n.x() * n.x() * a, sign * b, -sign * n.x());
+  t2 = Vec3(b, sign + n.y() * n.y() * a, -n.y());
+  if (n.cross(t1).dot(t2) < 0) t2 = -t2;
+}
+
+uint64_t pair_key(int a, int b) { return (uint64_t(uint32_t(a)) << 32) | uint32_t(b); }
+
+void require_finite(const Vec3& v, const std::string& what) {
+  if (!v.allFinite()) throw InputError(what + " must be finite");
+}
+
+}  // namespace
+
+World::World(const WorldSettings& s) : settings_(s) {
+  if (!(s.dt > 0) || !std::isfinite(s.dt)) throw InputError("World: dt must be finite and > 0, got " + std::to_string(s.dt));
+  if (!(s.theta >= 0.5 && s.theta <= 1.0)) throw InputError("World: theta must be in [1/2, 1], got " + std::to_string(s.theta));
+  if (!(s.friction >= 0) || !std::isfinite(s.friction)) throw InputError("World: friction must be finite and >= 0, got " + std::to_string(s.friction));
+  require_finite(s.gravity, "World: gravity");
+  if (!std::isfinite(s.alert)) throw InputError("World: alert must be finite");
+  set_solver(s.solver.tolerance, s.solver.max_iterations);
+  material_index("default");
+}
+
+int World::check(int i) const {
+  if (i < 0 || i >= num_bodies())
+    throw InputError("unknown body index " + std::to_string(i) + " (the world has " + std::to_string(num_bodies()) + " bodies)");
+  return i;
+}
+
+int World::material_index(const std::string& name) {
+  for (size_t k = 0; k < material_names_.size(); ++k)
+    if (material_names_[k] == name) return int(k);
+  material_names_.push_back(name);
+  return int(material_names_.size()) - 1;
+}
+
+void World::set_pair_friction(const std::string& ma, const std::string& mb, double mu) {
+  if (!(mu >= 0) || !std::isfinite(mu))
+    throw InputError("set_pair_friction(" + ma + ", " + mb + "): friction must be finite and >= 0");
+  const int a = material_index(ma), b = material_index(mb);
+  pair_friction_[{std::min(a, b), std::max(a, b)}] = mu;
+}
+
+double World::pair_friction(int body_a, int body_b) const {
+  const int a = models_[body_a].material, b = models_[body_b].material;
+  const auto it = pair_friction_.find({std::min(a, b), std::max(a, b)});
+  return it == pair_friction_.end() ? settings_.friction : it->second;
+}
+
+int World::add_polyhedron(const std::vector<Vec3>& vertices, double density, const Vec3& velocity,
+                          const Vec3& angular_velocity, bool fixed, const std::string& material) {
+  const std::string what = "body " + std::to_string(num_bodies());
+  require_finite(velocity, what + ": velocity");
+  require_finite(angular_velocity, what + ": angular_velocity");
+  BodyState state;
+  BodyModel model = make_body_model(vertices, density, fixed, what, state);
+  model.material = material_index(material);
+  if (!fixed) {
+    state.velocity = velocity;
+    state.angular_velocity = angular_velocity;
+  }
+  models_.push_back(std::move(model));
+  states_.push_back(state);
+  drives_.emplace_back();
+  reactions_.push_back(Vec3::Zero());
+  return num_bodies() - 1;
+}
+
+void World::impose_velocity(int body, const std::array<bool, 6>& imposed, const Vec6& value) {
+  check(body);
+  for (int k = 0; k < 6; ++k)
+    if (imposed[k] && !std::isfinite(value[k]))
+      throw InputError("impose_velocity: body " + std::to_string(body) + ": imposed values must be finite");
+  drives_[body].imposed = imposed;
+  drives_[body].imposed_value = value;
+  for (int k = 0; k < 6; ++k) if (!imposed[k]) drives_[body].imposed_value[k] = 0;
+}
+
+void World::apply_force(int body, const Vec3& force, const Vec3& torque) {
+  check(body);
+  require_finite(force, "apply_force: body " + std::to_string(body) + ": force");
+  require_finite(torque, "apply_force: body " + std::to_string(body) + ": torque");
+  drives_[body].force = force;
+  drives_[body].torque = torque;
+}
+
+void World::set_solver(double tolerance, int max_iterations) {
+  if (!(tolerance > 0) || !std::isfinite(tolerance)) throw InputError("set_solver: tolerance must be finite and > 0");
+  if (max_iterations < 1) throw InputError("set_solver: max_iterations must be >= 1");
+  settings_.solver.tolerance = tolerance;
+  settings_.solver.max_iterations = max_iterations;
+}
+
+double World::alert() const {
+  if (settings_.alert >= 0) return settings_.alert;
+  // Default: 5% of the median bounding radius of the movable bodies.
+  std::vector<double> radii;
+  for (const BodyModel& m : models_)
+    if (!m.fixed) radii.push_back(m.shape.bounding_radius);
+  if (radii.empty()) return 0;
+  std::nth_element(radii.begin(), radii.begin() + radii.size() / 2, radii.end());
+  return 0.05 * radii[radii.size() / 2];
+}
+
+void World::detect(const std::vector<Pose>& poses, double alert) {
+  const int n = num_bodies();
+  // Bounding boxes at q_m, enlarged by half the alert distance on each body.
+  boxes_.resize(n);
+  for (int i = 0; i < n; ++i) {
+    const Pose& p = poses[i];
+    Vec3 lo = Vec3::Constant(INFINITY), hi = Vec3::Constant(-INFINITY);
+    for (const Vec3& v : models_[i].shape.vertices) {
+      const Vec3 w = p.x + p.R * v;
+      lo = lo.cwiseMin(w);
+      hi = hi.cwiseMax(w);
+    }
+    boxes_[i] = Aabb{lo - Vec3::Constant(0.5 * alert), hi + Vec3::Constant(0.5 * alert)};
+  }
+  // Never tested: pairs that cannot move relative to each other (both immovable), and pairs inside
+  // one fragment (held rigidly by intact bonds; docs/design.md explains the choice).
+  const std::vector<int>& fragment = fragments();
+  broad_phase_.find_pairs(
+      boxes_, [&](int a, int b) { return (immovable(a) && immovable(b)) || fragment[a] == fragment[b]; }, pairs_);
+  stats_.pairs_tested = int(pairs_.size());
+  manifolds_.clear();
+  manifold_pairs_.clear();
+  Manifold m;
+  for (const auto& [a, b] : pairs_) {
+    if (collide(models_[a].shape, poses[a], models_[b].shape, poses[b], alert, m) && m.count > 0) {
+      manifolds_.push_back(m);
+      manifold_pairs_.emplace_back(a, b);
+    }
+  }
+}
+
+bool World::fill_row(ContactRow& row, int a, int b, const Mat3& C, const Vec3& point, double gap,
+                     const std::vector<Pose>& poses, const std::vector<InverseMass>& inv) const {
+  row.a = a;
+  row.b = b;
+  const Vec3 ra = point - poses[a].x, rb = point - poses[b].x;
+  for (int i = 0; i < 3; ++i) {
+    row.Ja.block<1, 3>(i, 0) = -C.col(i).transpose();
+    row.Ja.block<1, 3>(i, 3) = -ra.cross(C.col(i)).transpose();
+    row.Jb.block<1, 3>(i, 0) = C.col(i).transpose();
+    row.Jb.block<1, 3>(i, 3) = rb.cross(C.col(i)).transpose();
+  }
+  row.a_moves = !models_[a].fixed;
+  row.b_moves = !models_[b].fixed;
+  row.a_responds = inv[a].responds();
+  row.b_responds = inv[b].responds();
+  row.Ga.topRows<3>() = inv[a].linear.asDiagonal() * row.Ja.leftCols<3>().transpose();
+  row.Ga.bottomRows<3>() = inv[a].angular * row.Ja.rightCols<3>().transpose();
+  row.Gb.topRows<3>() = inv[b].linear.asDiagonal() * row.Jb.leftCols<3>().transpose();
+  row.Gb.bottomRows<3>() = inv[b].angular * row.Jb.rightCols<3>().transpose();
+  row.W = row.Ja * row.Ga + row.Jb * row.Gb;
+  // A point whose normal no free motion can change carries no impulse.
+  if (!(row.W(0, 0) > 1e-300)) return false;
+  row.q = row.Ja * velocities_[a] + row.Jb * velocities_[b];
+  row.q[0] += std::max(0.0, gap) / settings_.dt;
+  return true;
+}
+
+void World::assemble_bonds(const std::vector<Pose>& poses, const std::vector<InverseMass>& inv) {
+  const double h = settings_.dt;
+  bond_rows_.clear();
+  for (size_t k = 0; k < bonds_.size(); ++k) {
+    Bond& bond = bonds_[k];
+    if (!bond.active()) continue;
+    const int a = bond.a, b = bond.b;
+    if (immovable(a) && immovable(b)) continue;
+    const Vec3 n = poses[a].R * bond.normal_a;
+    Mat3 C;
+    Vec3 t1, t2;
+    tangent_basis(n, t1, t2);
+    C << n, t1, t2;
+    const double mu_broken = pair_friction(a, b);
+    for (size_t p = 0; p < bond.points.size(); ++p) {
+      BondPoint& bp = bond.points[p];
+      const Vec3 xa = poses[a].x + poses[a].R * bp.local_a;
+      const Vec3 xb = poses[b].x + poses[b].R * bp.local_b;
+      ContactRow row;
+      if (!fill_row(row, a, b, C, 0.5 * (xa + xb), n.dot(xb - xa), poses, inv)) continue;
+      if (bp.intact) {
+        // Intact: tension up to c_n S and the cone |tau| <= c_t + (c_t/c_n) sigma, on shifted variables.
+        row.shift = bond.cohesion_n * bp.area * h;
+        row.mu = bond.cohesion_t / bond.cohesion_n;
+      } else {
+        row.mu = mu_broken;
+      }
+      row.r = C.transpose() * bp.impulse;
+      rows_.push_back(row);
+      bond_rows_.emplace_back(int(k), int(p));
+    }
+  }
+}
+
+void World::assemble(const std::vector<Pose>& poses, const std::vector<InverseMass>& inv) {
+  rows_.clear();
+  records_.clear();
+  warm_next_.clear();
+  assemble_bonds(poses, inv);
+  for (size_t k = 0; k < manifolds_.size(); ++k) {
+    const Manifold& m = manifolds_[k];
+    const auto [a, b] = manifold_pairs_[k];
+    const double mu = pair_friction(a, b);
+    Mat3 C;
+    Vec3 t1, t2;
+    tangent_basis(m.normal, t1, t2);
+    C << m.normal, t1, t2;
+    const uint64_t key = pair_key(a, b);
+    for (int p = 0; p < m.count; ++p) {
+      const ManifoldPoint& mp = m.points[p];
+      ContactRow row;
+      if (!fill_row(row, a, b, C, mp.point, mp.gap, poses, inv)) continue;
+      row.mu = mu;
+      // Warm start by feature identity from the last step's world impulse.
+      const auto it = std::lower_bound(warm_.begin(), warm_.end(), std::make_pair(key, mp.feature_id),
+                                       [](const WarmEntry& e, const std::pair<uint64_t, uint64_t>& kf) {
+                                         return e.pair < kf.first || (e.pair == kf.first && e.feature < kf.second);
+                                       });
+      if (it != warm_.end() && it->pair == key && it->feature == mp.feature_id) row.r = C.transpose() * it->impulse;
+      rows_.push_back(row);
+      records_.push_back(ContactRecord{a, b, mp.point, m.normal, t1, t2, mp.gap, Vec3::Zero(), ContactStatus::open});
+      warm_next_.push_back(WarmEntry{key, mp.feature_id, Vec3::Zero()});
+    }
+  }
+}
+
+int World::add_bond(int body_a, int body_b, double cohesion_n, double cohesion_t) {
+  check(body_a);
+  check(body_b);
+  const std::string what = "add_bond(" + std::to_string(body_a) + ", " + std::to_string(body_b) + ")";
+  if (body_a == body_b) throw InputError(what + ": a bond needs two different bodies");
+  if (!(cohesion_n > 0) || !std::isfinite(cohesion_n))
+    throw InputError(what + ": cohesion_n must be finite and > 0, got " + std::to_string(cohesion_n));
+  if (cohesion_t < 0) cohesion_t = cohesion_n;
+  if (!(cohesion_t > 0) || !std::isfinite(cohesion_t))
+    throw InputError(what + ": cohesion_t must be finite and > 0, got " + std::to_string(cohesion_t));
+  const auto pose_of = [&](int i) {
+    Pose p;
+    p.x = states_[i].position;
+    p.R = states_[i].orientation.toRotationMatrix();
+    return p;
+  };
+  const Pose pa = pose_of(body_a), pb = pose_of(body_b);
+  const double tolerance = 1e-8 * std::min(models_[body_a].shape.bounding_radius, models_[body_b].shape.bounding_radius);
+  std::vector<Vec3> polygon;
+  Vec3 normal;
+  double area = 0;
+  if (!shared_face(models_[body_a].shape, pa, models_[body_b].shape, pb, tolerance, polygon, normal, area))
+    throw InputError(what + ": the bodies share no face");
+  Bond bond;
+  bond.a = body_a;
+  bond.b = body_b;
+  bond.normal_a = pa.R.transpose() * normal;
+  bond.cohesion_n = cohesion_n;
+  bond.cohesion_t = cohesion_t;
+  bond.area = area;
+  // Cohesion is shared by area: each of the k points carries S = A / k.
+  for (const Vec3& x : polygon) {
+    BondPoint bp;
+    bp.local_a = pa.R.transpose() * (x - pa.x);
+    bp.local_b = pb.R.transpose() * (x - pb.x);
+    bp.area = area / double(polygon.size());
+    bond.points.push_back(bp);
+  }
+  bonds_.push_back(bond);
+  fragments_dirty_ = true;
+  return int(bonds_.size()) - 1;
+}
+
+void World::break_bond(int k) {
+  if (k < 0 || k >= int(bonds_.size()))
+    throw InputError("unknown bond index " + std::to_string(k) + " (the world has " + std::to_string(bonds_.size()) + " bonds)");
+  for (BondPoint& p : bonds_[k].points) p.intact = false;
+  fragments_dirty_ = true;
+}
+
+const std::vector<int>& World::fragments() {
+  if (fragments_dirty_ || int(fragment_.size()) != num_bodies()) {
+    fragment_ = fragment_labels(num_bodies(), bonds_);
+    fragments_dirty_ = false;
+  }
+  return fragment_;
+}
+
+const StepStats& World::step() {
+  const double h = settings_.dt, theta = settings_.theta;
+  const int n = num_bodies();
+  const bool has_gravity = settings_.gravity.squaredNorm() > 0;
+  const auto t_start = Clock::now();
+
+  // Free velocities (explicit external forces and gyroscopic term) and the configuration q_m.
+  velocities_.resize(n);
+  std::vector<Pose> poses(n);
+  std::vector<InverseMass> inv(n);
+  for (int i = 0; i < n; ++i) {
+    const BodyModel& m = models_[i];
+    const BodyState& s = states_[i];
+    const BodyDrive& d = drives_[i];
+    Vec3 v = Vec3::Zero(), w = Vec3::Zero();
+    if (!m.fixed) {
+      v = s.velocity;
+      w = s.angular_velocity;
+      if (has_gravity) v += h * settings_.gravity;
+      if (d.force.squaredNorm() > 0) v += (h / m.mass) * d.force;
+      if (w.squaredNorm() > 0 || d.torque.squaredNorm() > 0) {
+        const Mat3 R = s.orientation.toRotationMatrix();
+        const Mat3 I = R * m.inertia.asDiagonal() * R.transpose();
+        const Mat3 Iinv = R * m.inertia.cwiseInverse().asDiagonal() * R.transpose();
+        w += h * (Iinv * (d.torque - w.cross(I * w)));
+      }
+      for (int k = 0; k < 3; ++k) {
+        if (d.imposed[k]) v[k] = d.imposed_value[k];
+        if (d.imposed[3 + k]) w[k] = d.imposed_value[3 + k];
+      }
+    }
+    velocities_[i] << v, w;
+    poses[i].x = s.position + (1 - theta) * h * s.velocity;
+    poses[i].R = rotate(s.orientation, (1 - theta) * h * s.angular_velocity).toRotationMatrix();
+    inv[i] = inverse_mass(m, d, poses[i].R);
+  }
+
+  // Detection and the step's problem at q_m.
+  const auto t_detect = Clock::now();
+  detect(poses, alert());
+  assemble(poses, inv);
+  stats_.detection_seconds = seconds_since(t_detect);
+
+  // NLGS.
+  const auto t_solve = Clock::now();
+  const NlgsResult res = solve_nlgs(rows_, velocities_, settings_.solver);
+  stats_.solver_seconds = seconds_since(t_solve);
+  stats_.iterations = res.iterations;
+  stats_.error = res.error;
+  stats_.converged = res.converged;
+  stats_.contacts = int(rows_.size());
+  if (!std::isfinite(res.error))
+    throw NumericalError("step " + std::to_string(step_count_ + 1) + ": NaN in the solver (error is not finite)");
+  for (int i = 0; i < n; ++i)
+    if (!velocities_[i].allFinite())
+      throw NumericalError("step " + std::to_string(step_count_ + 1) + ": NaN in the velocity of body " + std::to_string(i));
+
+  // Outputs: impulses, reactions, warm-start table.
+  std::fill(reactions_.begin(), reactions_.end(), Vec3::Zero());
+  const size_t nb = bond_rows_.size();
+  stats_.bond_points = int(nb);
+  stats_.broken_points = 0;
+  // Velocity scale of the step: motion below tolerance x this is solver residual, not separation.
+  double q_scale = 0;
+  for (const ContactRow& row : rows_) q_scale = std::max(q_scale, row.q.cwiseAbs().maxCoeff());
+  const double eta = settings_.solver.tolerance * q_scale;
+  for (size_t k = 0; k < nb; ++k) {
+    const ContactRow& row = rows_[k];
+    Bond& bond = bonds_[bond_rows_[k].first];
+    BondPoint& bp = bond.points[bond_rows_[k].second];
+    const Vec3 P = row.Jb.leftCols<3>().transpose() * row.r;  // the frame's columns are Jb's linear rows
+    bp.impulse = P;
+    bp.status = row.status;
+    reactions_[row.b] += P / h;
+    reactions_[row.a] -= P / h;
+    // Breaking, from the converged step and irreversible: tension (open) or shear (slide) exceeded,
+    // i.e. the point is at its strength limit and the bodies actually separate or slip there.
+    // (A point at its limit while the others still hold it has u = 0 and keeps its bond: a face
+    // breaks at its total strength, however many points it is split into.)
+    if (bp.intact && row.status != ContactStatus::stick) {
+      Vec3 u = Vec3::Zero();
+      if (row.a_moves) u += row.Ja * velocities_[row.a];
+      if (row.b_moves) u += row.Jb * velocities_[row.b];
+      const double moving = row.status == ContactStatus::open ? u[0] : std::hypot(u[1], u[2]);
+      if (!(moving > eta)) continue;
+      bp.intact = false;
+      ++stats_.broken_points;
+      fragments_dirty_ = true;
+    }
+  }
+  for (size_t k = 0; k < records_.size(); ++k) {
+    ContactRecord& rec = records_[k];
+    rec.impulse = rows_[nb + k].r;
+    rec.status = rows_[nb + k].status;
+    const Vec3 P = rec.normal * rec.impulse[0] + rec.t1 * rec.impulse[1] + rec.t2 * rec.impulse[2];
+    reactions_[rec.body_b] += P / h;
+    reactions_[rec.body_a] -= P / h;
+    warm_next_[k].impulse = P;
+  }
+  std::sort(warm_next_.begin(), warm_next_.end(), [](const WarmEntry& x, const WarmEntry& y) {
+    return x.pair < y.pair || (x.pair == y.pair && x.feature < y.feature);
+  });
+  warm_.swap(warm_next_);
+
+  // Position update: q_{i+1} = q_i + h [(1 - theta) v_i + theta v_{i+1}].
+  for (int i = 0; i < n; ++i) {
+    if (models_[i].fixed) continue;
+    BodyState& s = states_[i];
+    const Vec3 v1 = velocities_[i].head<3>(), w1 = velocities_[i].tail<3>();
+    s.position += h * ((1 - theta) * s.velocity + theta * v1);
+    s.orientation = rotate(s.orientation, h * ((1 - theta) * s.angular_velocity + theta * w1));
+    s.velocity = v1;
+    s.angular_velocity = w1;
+  }
+  time_ += h;
+  ++step_count_;
+  (void)t_start;
+  return stats_;
+}
+
+}  // namespace grainbreak

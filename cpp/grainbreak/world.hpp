@@ -1,0 +1,129 @@
+// The World: bodies, contact detection and the Moreau-Jean time step (MODEL.md §2-§4, §6).
+#pragma once
+#include <map>
+#include <string>
+#include <vector>
+
+#include "grainbreak/body.hpp"
+#include "grainbreak/bond.hpp"
+#include "grainbreak/broad_phase.hpp"
+#include "grainbreak/narrow_phase.hpp"
+#include "grainbreak/nlgs.hpp"
+
+namespace grainbreak {
+
+// Settings of a World, with their defaults.
+struct WorldSettings {
+  double dt = 1e-4;                      // time step h, s
+  Vec3 gravity = Vec3(0, 0, -9.81);      // m/s^2
+  double theta = 0.5;                    // Moreau-Jean theta in [1/2, 1]
+  double friction = 0.3;                 // Coulomb coefficient of pairs without a table entry
+  double alert = -1;                     // alert distance, m; < 0: 5% of the median body radius
+  NlgsSettings solver;
+};
+
+// One contact point of the last step, for output.
+struct ContactRecord {
+  int body_a, body_b;
+  Vec3 point, normal, t1, t2;
+  double gap;
+  Vec3 impulse;  // (n, t1, t2), N s
+  ContactStatus status;
+};
+
+struct StepStats {
+  int iterations = 0;
+  double error = 0;
+  bool converged = true;
+  int contacts = 0;             // contact points in the step's problem (bond points included)
+  int bond_points = 0;          // of which bond points (intact or broken, of active bonds)
+  int broken_points = 0;        // bond points that broke in this step
+  int pairs_tested = 0;         // pairs that reached the narrow phase
+  double detection_seconds = 0;
+  double solver_seconds = 0;
+};
+
+class World {
+ public:
+  explicit World(const WorldSettings& settings);
+
+  // Bodies: returns the body index. Vertices in world coordinates.
+  int add_polyhedron(const std::vector<Vec3>& vertices, double density, const Vec3& velocity,
+                     const Vec3& angular_velocity, bool fixed, const std::string& material);
+  int material_index(const std::string& name);  // creates the material on first use
+  void set_pair_friction(const std::string& material_a, const std::string& material_b, double mu);
+
+  void impose_velocity(int body, const std::array<bool, 6>& imposed, const Vec6& value);
+  void apply_force(int body, const Vec3& force, const Vec3& torque);
+  void set_solver(double tolerance, int max_iterations);
+
+  // Bonds: bodies must share a face (found geometrically); c_t < 0 means c_t = c_n. Returns the bond index.
+  int add_bond(int body_a, int body_b, double cohesion_n, double cohesion_t);
+  const std::vector<Bond>& bonds() const { return bonds_; }
+  void break_bond(int bond);  // by hand: every point of the bond becomes a plain Coulomb point
+  // Fragment label of every body (connected by intact bond points).
+  const std::vector<int>& fragments();
+
+  // One Moreau-Jean step; returns its statistics. Throws NumericalError on NaN.
+  const StepStats& step();
+
+  // Read access.
+  int num_bodies() const { return int(models_.size()); }
+  const BodyModel& model(int i) const { return models_.at(check(i)); }
+  const BodyState& state(int i) const { return states_.at(check(i)); }
+  const BodyDrive& drive(int i) const { return drives_.at(check(i)); }
+  Vec3 reaction(int i) const { return reactions_.at(check(i)); }  // N, over the last step
+  const std::vector<ContactRecord>& contacts() const { return records_; }
+  const StepStats& stats() const { return stats_; }
+  const WorldSettings& settings() const { return settings_; }
+  double time() const { return time_; }
+  long step_count() const { return step_count_; }
+  double alert() const;
+  double pair_friction(int body_a, int body_b) const;
+  const std::vector<std::string>& materials() const { return material_names_; }
+
+ private:
+  int check(int i) const;
+  bool immovable(int i) const { return models_[i].fixed || drives_[i].all_imposed(); }
+  void detect(const std::vector<Pose>& poses, double alert);
+  void assemble(const std::vector<Pose>& poses, const std::vector<InverseMass>& inv);
+  void assemble_bonds(const std::vector<Pose>& poses, const std::vector<InverseMass>& inv);
+  bool fill_row(ContactRow& row, int a, int b, const Mat3& frame, const Vec3& point, double gap,
+                const std::vector<Pose>& poses, const std::vector<InverseMass>& inv) const;
+
+  WorldSettings settings_;
+  std::vector<BodyModel> models_;
+  std::vector<BodyState> states_;
+  std::vector<BodyDrive> drives_;
+  std::vector<std::string> material_names_;
+  std::map<std::pair<int, int>, double> pair_friction_;
+  std::vector<Bond> bonds_;
+  std::vector<int> fragment_;  // per body; recomputed when a bond breaks or is added
+  bool fragments_dirty_ = true;
+
+  // Per-step work arrays, kept to avoid reallocations.
+  BroadPhase broad_phase_;
+  std::vector<Aabb> boxes_;
+  std::vector<std::pair<int, int>> pairs_;
+  std::vector<Manifold> manifolds_;
+  std::vector<std::pair<int, int>> manifold_pairs_;
+  std::vector<ContactRow> rows_;  // bond points first, then contact points
+  std::vector<std::pair<int, int>> bond_rows_;  // (bond, point) of each leading bond row
+  std::vector<Vec6> velocities_;
+  std::vector<ContactRecord> records_;
+  std::vector<Vec3> reactions_;
+
+  // Warm start: world impulses of the last step's points, sorted by (a, b, feature id).
+  struct WarmEntry {
+    uint64_t pair;
+    uint64_t feature;
+    Vec3 impulse;
+  };
+  std::vector<WarmEntry> warm_, warm_next_;
+
+  StepStats stats_;
+  double time_ = 0;
+  long step_count_ = 0;
+};
+
+}  // namespace grainbreak

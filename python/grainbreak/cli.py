@@ -1,0 +1,82 @@
+"""Command line: ``grainbreak demo`` (and ``python -m grainbreak demo``)."""
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import scenes
+from .vtk import VtkSeries
+
+
+def kinetic_energy(world):
+    """Translational + rotational kinetic energy (J) of all bodies (rotation in the principal frame)."""
+    v = world.velocities
+    w = world.angular_velocities
+    energy = 0.5 * np.sum(world.masses * np.sum(v * v, axis=1))
+    for i in range(world.num_bodies):
+        if world.is_fixed(i):
+            continue
+        q = world.orientations[i]
+        R = _rotation(q)
+        w_body = R.T @ w[i]
+        energy += 0.5 * float(np.dot(world.inertia(i) * w_body, w_body))
+    return energy
+
+
+def _rotation(q):
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def run_demo(out_dir="out/demo", duration=0.6, frames=60, n_tetrahedra=24, n_boxes=12, seed=0):
+    """Drops tetrahedra and boxes into a box; prints a summary and writes a VTK time series."""
+    world, bodies = scenes.drop(n_tetrahedra=n_tetrahedra, n_boxes=n_boxes, seed=seed)
+    steps = int(round(duration / world.dt))
+    every = max(1, steps // frames)
+    series = VtkSeries(out_dir, "drop")
+    series.write(world)
+    print(f"grainbreak demo: {n_tetrahedra} tetrahedra + {n_boxes} boxes dropped into a box, "
+          f"dt = {world.dt:g} s, {steps} steps, alert = {world.alert:.3g} m")
+    print(f"{'time (s)':>9} {'contacts':>9} {'sweeps':>7} {'error':>9} {'kinetic (J)':>12} {'ms/step':>8}")
+    t0 = time.perf_counter()
+    sweeps, unconverged = [], 0
+    for k in range(1, steps + 1):
+        world.step()
+        stats = world.solver_stats
+        sweeps.append(stats["iterations"])
+        unconverged += not stats["converged"]
+        if k % every == 0:
+            series.write(world)
+        if k % (steps // 10) == 0:
+            ms = 1e3 * (time.perf_counter() - t0) / k
+            print(f"{world.time:9.4f} {stats['contacts']:9d} {stats['iterations']:7d} {stats['error']:9.2e} "
+                  f"{kinetic_energy(world):12.4e} {ms:8.3f}")
+    elapsed = time.perf_counter() - t0
+    z = world.positions[bodies, 2]
+    print(f"done: {elapsed:.2f} s wall, {1e3 * elapsed / steps:.3f} ms per step, "
+          f"mean {np.mean(sweeps):.1f} sweeps per step, {unconverged} unconverged steps")
+    print(f"bodies' heights: min {z.min():.4f} m, max {z.max():.4f} m; "
+          f"kinetic energy now {kinetic_energy(world):.3e} J")
+    print(f"VTK series: {Path(out_dir) / 'drop_bodies.pvd'} and drop_contacts.pvd (open in ParaView)")
+    return world
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog="grainbreak", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    demo = sub.add_parser("demo", help="drop tetrahedra and boxes into a box, write VTK")
+    demo.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
+    demo.add_argument("--duration", type=float, default=0.6, help="simulated time in s (default 0.6)")
+    demo.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    if args.command == "demo":
+        run_demo(out_dir=args.out, duration=args.duration, seed=args.seed)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,66 @@
+"""The World: the compiled engine plus the grain-level operations that need Python (gmsh meshing)."""
+from __future__ import annotations
+
+import numpy as np
+
+from . import _core
+
+__all__ = ["World"]
+
+
+class World(_core.World):
+    __doc__ = _core.World.__doc__
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._grains: list[np.ndarray] = []
+
+    def add_grain(self, grain, density, cohesion_n, cohesion_t=None, friction=None, n_subgrains=12,
+                  material="grain", velocity=(0.0, 0.0, 0.0)):
+        """Adds a breakable grain: tetrahedral subgrains glued by a bond on every shared interior face.
+
+        grain: a :class:`grainbreak.meshing.TetMesh` (used as is) or #V by 3 polyhedron vertices
+        (meshed with gmsh into about ``n_subgrains`` tetrahedra). density (kg/m^3) of the subgrains;
+        cohesion_n, cohesion_t (Pa, default cohesion_n): the bonds' Mohr-Coulomb strengths;
+        friction: Coulomb coefficient between bodies of ``material`` (subgrain-subgrain contacts and
+        broken bond points), default the World's friction.
+
+        Returns (grain id, body indices #T).
+        """
+        from .meshing import TetMesh, interior_faces, mesh_polyhedron
+
+        if cohesion_n is None:
+            raise ValueError("add_grain: cohesion_n is required (cohesion_t alone is not a Mohr-Coulomb bond)")
+        mesh = grain if isinstance(grain, TetMesh) else mesh_polyhedron(np.asarray(grain, dtype=float), n_subgrains)
+        if friction is not None:
+            self.set_pair_friction(material, material, friction)
+        bodies = np.array([self.add_polyhedron(mesh.tet_vertices(t), density, velocity=velocity, material=material)
+                           for t in range(mesh.n_tets)], dtype=np.int64)
+        pairs, _ = interior_faces(mesh)
+        for s, t in pairs:
+            self.add_bond(int(bodies[s]), int(bodies[t]), cohesion_n, cohesion_t)
+        self._grains.append(bodies)
+        return len(self._grains) - 1, bodies
+
+    @property
+    def grains(self):
+        """Body indices of each grain added with add_grain (list of arrays)."""
+        return list(self._grains)
+
+    def fragments(self, bodies=None):
+        """Fragments (MODEL.md §5): bodies connected by intact bond points.
+
+        bodies: the bodies to consider (default: every body that is not fixed).
+        Returns a dict: ``label`` (per considered body, fragments numbered 0..F-1), ``bodies`` (the
+        considered body indices), and per fragment ``volume`` (m^3), ``mass`` (kg) and ``size`` (the
+        volume-equivalent diameter (6 V / pi)^(1/3), m).
+        """
+        if bodies is None:
+            bodies = np.array([i for i in range(self.num_bodies) if not self.is_fixed(i)], dtype=np.int64)
+        bodies = np.asarray(bodies, dtype=np.int64)
+        labels = self.fragment_labels()[bodies]
+        _, label = np.unique(labels, return_inverse=True)
+        volume = np.bincount(label, weights=self.volumes[bodies])
+        mass = np.bincount(label, weights=self.masses[bodies])
+        return {"label": label, "bodies": bodies, "volume": volume, "mass": mass,
+                "size": np.cbrt(6.0 * volume / np.pi)}

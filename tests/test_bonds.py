@@ -1,0 +1,157 @@
+"""Mohr-Coulomb bonds (MODEL.md §5) against hand calculations."""
+import numpy as np
+import pytest
+
+import grainbreak
+from grainbreak import scenes
+
+SIZE = 0.1
+AREA = SIZE * SIZE
+
+
+def load_until_break(world, upper, interface, force_of_step, steps):
+    """Applies force_of_step(k) (total, split equally over the upper tets) until an interface point breaks.
+
+    Returns (k, force) at the breaking step, or (None, None)."""
+    for k in range(1, steps + 1):
+        total = np.asarray(force_of_step(k), dtype=float)
+        for body in upper:
+            world.apply_force(body, total / len(upper))
+        world.step()
+        b = world.bonds()
+        if not b["intact"][np.isin(b["bond"], interface)].all():
+            return k, total
+    return None, None
+
+
+def lock_rotations(world, bodies):
+    for body in bodies:
+        world.impose_velocity(body, angular=(0, 0, 0))
+
+
+@pytest.mark.parametrize("cells", [1, 2])
+def test_tension_breaks_within_one_increment_of_cn_times_area(cells):
+    cn = 2e4
+    world, lower, upper, interface = scenes.bonded_blocks(SIZE, cohesion_n=cn, cells=cells, tolerance=1e-10,
+                                                          max_iterations=20000)
+    b = world.bonds()
+    at_interface = np.isin(b["bond"], interface)
+    assert b["area"][at_interface].sum() == pytest.approx(AREA, rel=1e-12)
+    assert len(interface) == 2 * cells * cells
+    increment = 0.005 * cn * AREA
+    k, force = load_until_break(world, upper, interface, lambda k: (0, 0, (k + 0.37) * increment), 400)
+    assert k is not None
+    assert cn * AREA <= force[2] < cn * AREA + increment
+    # It breaks as a whole, and the upper cube then flies off.
+    b = world.bonds()
+    assert not b["intact"][np.isin(b["bond"], interface)].any()
+    assert b["intact"][~np.isin(b["bond"], interface)].all()
+    world.step(5)
+    assert np.all(world.velocities[upper, 2] > 0)
+
+
+@pytest.mark.parametrize("normal_load", [0.0, 0.5])
+def test_shear_breaks_at_ct_area_plus_bond_friction_times_normal_load(normal_load):
+    cn, ct = 2e4, 1e4
+    world, lower, upper, interface = scenes.bonded_blocks(SIZE, cohesion_n=cn, cohesion_t=ct, cells=1,
+                                                          tolerance=1e-10, max_iterations=20000, friction=0.2)
+    lock_rotations(world, upper)
+    N = normal_load * cn * AREA
+    strength = ct * AREA + (ct / cn) * N
+    increment = 0.005 * strength
+    k, force = load_until_break(world, upper, interface, lambda k: ((k + 0.41) * increment, 0, -N), 400)
+    assert k is not None
+    assert strength <= force[0] < strength + increment
+
+
+def test_broken_bonds_never_heal_and_pair_becomes_frictional_contact():
+    cn, mu = 2e4, 0.4
+    world, lower, upper, interface = scenes.bonded_blocks(SIZE, cohesion_n=cn, cells=1, tolerance=1e-10,
+                                                          max_iterations=20000, friction=mu)
+    lock_rotations(world, upper)
+    for k in interface:
+        world.break_bond(k)
+    # Pressed back with N and sheared with T < mu N: sticks; with T > mu N: slides at (T - mu N)/m.
+    m = world.masses[upper].sum()
+    N = 50.0
+    for body in upper:
+        world.apply_force(body, np.array([0.5 * mu * N, 0, -N]) / len(upper))
+    world.step(200)
+    c = world.contacts()
+    pair = np.isin(c["body_a"], lower) & np.isin(c["body_b"], upper)
+    assert pair.sum() > 0  # the pair is back in detection
+    assert np.abs(world.velocities[upper, 0]).max() < 1e-9
+    for body in upper:
+        world.apply_force(body, np.array([2 * mu * N, 0, -N]) / len(upper))
+    world.step(100)
+    a = (2 * mu * N - mu * N) / m
+    assert world.velocities[upper[0], 0] == pytest.approx(a * 100 * world.dt, rel=1e-6)
+    assert not world.bonds()["intact"][np.isin(world.bonds()["bond"], interface)].any()
+
+
+def test_intact_grain_rests_on_plate_without_breaking_or_drifting():
+    g = 9.81
+    world = grainbreak.World(1e-3, gravity=(0, 0, -g), friction=0.5, tolerance=1e-10, max_iterations=2000)
+    floor = world.add_box((0, 0, -0.05), (0.5, 0.5, 0.05), fixed=True)
+    tets = [world.add_polyhedron(t, 2600.0) for t in scenes.cube_tetrahedra((-0.02, -0.02, 0.0), 0.04)]
+    for i in tets:
+        for j in tets:
+            if i < j:
+                scenes._bond_if_shared(world, i, j, 1e3, None)
+    assert world.num_bonds > 0
+    x0 = world.positions[tets].copy()
+    world.step(10_000)
+    b = world.bonds()
+    assert b["intact"].all()
+    relative = (world.positions[tets] - world.positions[tets[0]]) - (x0 - x0[0])
+    assert np.abs(relative).max() < 1e-9 * 0.04
+    weight = world.masses[tets].sum() * g
+    assert world.reaction(floor)[2] == pytest.approx(-weight, rel=1e-8)
+    assert len(np.unique(world.fragment_labels()[tets])) == 1
+
+
+def test_fragments_after_breaking_bonds_by_hand():
+    world, lower, upper, interface = scenes.bonded_blocks(SIZE, cohesion_n=1e4, cells=1, lower_fixed=False)
+    f = world.fragments()
+    assert len(f["volume"]) == 1
+    assert f["volume"][0] == pytest.approx(2 * SIZE ** 3, rel=1e-12)
+    for k in interface:
+        world.break_bond(k)
+    f = world.fragments()
+    assert sorted(f["volume"]) == pytest.approx([SIZE ** 3, SIZE ** 3], rel=1e-12)
+    assert f["size"] == pytest.approx(np.cbrt(6 * SIZE ** 3 / np.pi), rel=1e-12)
+    assert f["mass"].sum() == pytest.approx(2000.0 * 2 * SIZE ** 3, rel=1e-12)
+    # Isolate one tetrahedron of the upper cube: its volume is 1/6 of the cube.
+    b = world.bonds()
+    tet = upper[0]
+    for k in np.unique(b["bond"][(b["body_a"] == tet) | (b["body_b"] == tet)]):
+        world.break_bond(int(k))
+    f = world.fragments()
+    assert sorted(f["volume"]) == pytest.approx([SIZE ** 3 / 6, 5 * SIZE ** 3 / 6, SIZE ** 3], rel=1e-12)
+
+
+class TestBadInput:
+    def world_with_two_tets(self):
+        world = grainbreak.World(1e-3)
+        tets = scenes.cube_tetrahedra((0, 0, 0), 0.1)
+        return world, world.add_polyhedron(tets[0], 1000.0), world.add_polyhedron(tets[1], 1000.0)
+
+    def test_cohesion_values(self):
+        world, a, b = self.world_with_two_tets()
+        for cn, ct, word in [(0.0, None, "cohesion_n"), (-1.0, None, "cohesion_n"), (np.nan, None, "cohesion_n"),
+                             (1e3, 0.0, "cohesion_t"), (1e3, np.inf, "cohesion_t"), (None, 1e3, "without cohesion_n")]:
+            with pytest.raises(ValueError, match=word):
+                world.add_bond(a, b, cn, ct)
+        assert world.num_bonds == 0
+
+    def test_bodies_sharing_no_face(self):
+        world, a, b = self.world_with_two_tets()
+        far = world.add_polyhedron(scenes.regular_tetrahedron(0.1, center=(5, 5, 5)), 1000.0)
+        with pytest.raises(ValueError, match=rf"add_bond\({a}, {far}\): the bodies share no face"):
+            world.add_bond(a, far, 1e3)
+        with pytest.raises(ValueError, match="two different bodies"):
+            world.add_bond(a, a, 1e3)
+        with pytest.raises(ValueError, match="unknown body index 9"):
+            world.add_bond(a, 9, 1e3)
+        with pytest.raises(ValueError, match="unknown bond index"):
+            world.break_bond(0)

@@ -1,0 +1,182 @@
+"""Physics of the World against analytic solutions (MODEL.md §2, §4)."""
+import hashlib
+import math
+
+import numpy as np
+import pytest
+
+import grainbreak
+from grainbreak import scenes
+
+
+@pytest.mark.parametrize("theta", [0.5, 0.75, 1.0])
+def test_integrator_signature_constant_acceleration(theta):
+    # Free flight: z = z0 + v0 t - g t^2/2 - (theta - 1/2) g h t, exactly (MODEL.md §2).
+    h, g, v0 = 1e-3, 9.81, 0.3
+    w = grainbreak.World(h, gravity=(0, 0, -g), theta=theta)
+    i = w.add_polyhedron(scenes.regular_tetrahedron(0.1), 1000.0, velocity=(0.0, 0.0, v0))
+    z0 = w.positions[i, 2]
+    w.step(1000)
+    t = w.time
+    expected = z0 + v0 * t - 0.5 * g * t * t - (theta - 0.5) * g * h * t
+    assert w.positions[i, 2] == pytest.approx(expected, rel=0, abs=1e-12)
+    assert w.velocities[i, 2] == pytest.approx(v0 - g * t, abs=1e-12)
+
+
+def test_incline_sticks_without_drift_below_friction_angle():
+    mu = 0.5
+    for angle in (math.atan(0.6 * mu), math.atan(mu)):
+        w, block = scenes.incline(angle, mu, dt=1e-3, tolerance=1e-12, max_iterations=200)
+        x0 = w.positions[block].copy()
+        w.step(10_000)
+        assert np.abs(w.positions[block] - x0).max() < 1e-9
+        assert np.abs(w.velocities[block]).max() < 1e-12
+        # The floor carries the block's weight: m g (sin, 0, -cos) balanced.
+        m = w.masses[block]
+        np.testing.assert_allclose(w.reaction(block), -m * np.array([9.81 * math.sin(angle), 0, -9.81 * math.cos(angle)]),
+                                   rtol=1e-9, atol=1e-9 * m)
+
+
+def test_incline_slides_with_coulomb_acceleration_to_round_off():
+    mu, angle, g = 0.3, math.radians(30), 9.81
+    w, block = scenes.incline(angle, mu, dt=1e-3, tolerance=1e-13, max_iterations=500, g=g)
+    x0 = w.positions[block].copy()
+    w.step(500)
+    t = w.time
+    a = g * (math.sin(angle) - mu * math.cos(angle))
+    assert w.positions[block, 0] - x0[0] == pytest.approx(0.5 * a * t * t, rel=1e-10)
+    assert w.velocities[block, 0] == pytest.approx(a * t, rel=1e-10)
+    assert abs(w.positions[block, 1] - x0[1]) < 1e-12
+    assert abs(w.positions[block, 2] - x0[2]) < 1e-12
+    assert np.all(w.contacts()["status"] == 2)  # slide
+
+
+def test_stack_interface_forces_are_k_m_g_and_stack_does_not_drift():
+    count, g = 5, 9.81
+    w, boxes = scenes.box_stack(count, tolerance=1e-12, max_iterations=5000)
+    x0 = w.positions.copy()
+    w.step(1)
+    c = w.contacts()
+    m = w.masses[boxes[0]]
+    # Interface under box k (from the top) carries k m g: sum of normal forces of that pair.
+    for below in range(count):
+        above = below + 1  # body index: 0 is the floor, boxes are 1..count
+        sel = (c["body_a"] == below) & (c["body_b"] == above)
+        assert sel.sum() == 4
+        force = c["impulse"][sel, 0].sum() / w.dt
+        k = count - below
+        assert force == pytest.approx(k * m * g, rel=1e-8)
+        np.testing.assert_allclose(c["normal"][sel], np.tile([0, 0, 1.0], (4, 1)), atol=1e-12)
+    w.step(2000)
+    assert np.abs(w.positions - x0).max() < 1e-10
+
+
+def test_tetrahedron_dropped_on_plane_ends_at_rest_on_a_face():
+    w = grainbreak.World(5e-4, friction=0.5)
+    floor = w.add_box((0, 0, -0.05), (1, 1, 0.05), fixed=True)
+    rng = np.random.default_rng(3)
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    from grainbreak.cli import _rotation
+    tet = w.add_polyhedron(scenes.regular_tetrahedron(0.1) @ _rotation(q).T + [0, 0, 0.12], 2500.0,
+                           angular_velocity=(2.0, -1.0, 0.5))
+    w.step(6000)  # 3 s
+    assert np.linalg.norm(w.velocities[tet]) < 1e-6
+    assert np.linalg.norm(w.angular_velocities[tet]) < 1e-5
+    z = np.sort(w.body_vertices(tet)[:, 2])
+    # Three vertices on the plane (a face), the fourth at the tetrahedron's height above it.
+    assert np.abs(z[:3]).max() < 1e-6
+    assert z[3] == pytest.approx(0.1 * math.sqrt(2.0 / 3.0), rel=1e-6)
+    c = w.contacts()
+    assert len(c["gap"]) == 3
+    assert set(c["body_a"]) == {floor} and set(c["body_b"]) == {tet}
+    np.testing.assert_allclose(c["normal"], np.tile([0, 0, 1.0], (3, 1)), atol=1e-9)
+    assert w.reaction(tet)[2] == pytest.approx(w.masses[tet] * 9.81, rel=1e-6)
+
+
+def test_imposed_velocity_and_force():
+    w = grainbreak.World(1e-3, gravity=(0, 0, 0))
+    plate = w.add_box((0, 0, 0), (0.5, 0.5, 0.05), density=1000.0)
+    w.impose_velocity(plate, linear=(None, None, -0.01), angular=(0, 0, 0))
+    w.apply_force(plate, (2.0, 0.0, 100.0))
+    w.step(100)
+    m = w.masses[plate]
+    t = w.time
+    assert w.positions[plate, 2] == pytest.approx(-0.01 * t, abs=1e-14)
+    assert w.positions[plate, 0] == pytest.approx(0.5 * (2.0 / m) * t * t, rel=1e-10)
+    np.testing.assert_allclose(w.angular_velocities[plate], 0, atol=0)
+
+
+def test_fixed_pairs_are_never_tested_and_free_bodies_pay_nothing_without_gravity():
+    w = grainbreak.World(1e-3, gravity=(0, 0, 0))
+    w.add_box((0, 0, 0), (1, 1, 1), fixed=True)
+    w.add_box((0.5, 0, 0), (1, 1, 1), fixed=True)  # overlapping fixed boxes
+    free = w.add_box((10, 0, 0), (0.1, 0.1, 0.1), density=1.0, velocity=(1.0, 0, 0))
+    w.step(10)
+    assert w.solver_stats["pairs_tested"] == 0
+    assert w.solver_stats["contacts"] == 0
+    assert w.positions[free, 0] == pytest.approx(10.0 + w.time, abs=1e-14)
+
+
+def test_determinism_state_hash():
+    def run():
+        w, _ = scenes.drop(n_tetrahedra=6, n_boxes=4, seed=11)
+        w.step(300)
+        state = np.concatenate([w.positions.ravel(), w.orientations.ravel(), w.velocities.ravel(),
+                                w.angular_velocities.ravel()])
+        return hashlib.sha256(state.tobytes()).hexdigest(), w.solver_stats["contacts"]
+
+    first, second = run(), run()
+    assert first == second
+    assert first[1] > 0  # the bodies have landed: the hash covers contact resolution
+
+
+class TestBadInput:
+    def test_world_settings(self):
+        for kwargs, word in [({"dt": 0}, "dt"), ({"dt": -1}, "dt"), ({"dt": float("nan")}, "dt"),
+                             ({"dt": 1e-3, "theta": 0.4}, "theta"), ({"dt": 1e-3, "theta": 1.1}, "theta"),
+                             ({"dt": 1e-3, "friction": -0.1}, "friction"),
+                             ({"dt": 1e-3, "gravity": (0, 0, float("inf"))}, "gravity")]:
+            with pytest.raises(ValueError, match=word):
+                grainbreak.World(**kwargs)
+
+    def test_bodies(self):
+        w = grainbreak.World(1e-3)
+        w.add_box((0, 0, 0), (1, 1, 1), fixed=True)
+        with pytest.raises(ValueError, match="body 1.*coplanar"):
+            w.add_polyhedron(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], float), 1000.0)
+        with pytest.raises(ValueError, match="body 1.*at least 4"):
+            w.add_polyhedron(np.eye(3), 1000.0)
+        bad = scenes.regular_tetrahedron()
+        bad[2, 1] = np.nan
+        with pytest.raises(ValueError, match="body 1: vertex 2"):
+            w.add_polyhedron(bad, 1000.0)
+        for density in (0.0, -5.0, float("nan")):
+            with pytest.raises(ValueError, match="body 1: density"):
+                w.add_polyhedron(scenes.regular_tetrahedron(), density)
+        with pytest.raises(ValueError, match="density is required"):
+            w.add_box((0, 0, 0), (1, 1, 1))
+        assert w.num_bodies == 1
+
+    def test_unknown_body_index(self):
+        w = grainbreak.World(1e-3)
+        w.add_box((0, 0, 0), (1, 1, 1), density=1.0)
+        for call in (lambda: w.reaction(1), lambda: w.apply_force(-1, (0, 0, 0)),
+                     lambda: w.impose_velocity(5, linear=(0, 0, 0)), lambda: w.body_vertices(3)):
+            with pytest.raises((ValueError, IndexError), match="body"):
+                call()
+
+    def test_nan_in_solver_names_the_step(self):
+        w = grainbreak.World(1e-3)
+        w.add_box((0, 0, -0.5), (1, 1, 0.5), fixed=True)
+        box = w.add_box((0, 0, 0.05), (0.05, 0.05, 0.05), density=1e-300)
+        w.step(2)
+        w.apply_force(box, (0, 0, -1e300))
+        with pytest.raises(FloatingPointError, match="step 3"):
+            w.step(5)
+
+    def test_unconverged_step_is_reported(self):
+        w, _ = scenes.box_stack(4, tolerance=1e-14, max_iterations=1)
+        with pytest.warns(grainbreak.ConvergenceWarning, match="did not converge"):
+            w.step(1)
+        assert not w.solver_stats["converged"]
