@@ -2,6 +2,8 @@
 #include "grainbreak/frictional_problem.hpp"
 
 #include <chrono>
+#include <Eigen/Eigenvalues>
+#include <Eigen/LU>
 #include <cmath>
 
 #include "grainbreak/local_solver.hpp"
@@ -69,8 +71,12 @@ void validate(const FrictionProblemData& p) {
   for (int i = 0; i < p.contacts; ++i) {
     if (!(p.mu[i] >= 0) || !std::isfinite(p.mu[i]))
       throw InputError("frictional problem: mu[" + std::to_string(i) + "] must be finite and >= 0");
+    // Positive definite in the sense x.W x > 0 for x != 0: the symmetric part's eigenvalues (W is
+    // not exactly symmetric in real fclib problems).
     const Mat3 W = diagonal_block(p, i);
-    if (!(W(0, 0) > 0) || W.ldlt().info() != Eigen::Success || !(W.ldlt().vectorD().minCoeff() > 0))
+    const Mat3 S = 0.5 * (W + W.transpose());
+    const Eigen::SelfAdjointEigenSolver<Mat3> eig(S, Eigen::EigenvaluesOnly);
+    if (!(W(0, 0) > 0) || eig.info() != Eigen::Success || !(eig.eigenvalues().minCoeff() > 0))
       throw InputError("frictional problem: diagonal block of contact " + std::to_string(i) +
                        " is not positive definite");
   }

@@ -8,6 +8,7 @@
 //   f(phi) = cross(u_t(phi), d(phi)) = 0  with  u_t . d < 0.
 #include "grainbreak/local_solver.hpp"
 
+#include <Eigen/LU>
 #include <cmath>
 
 namespace grainbreak {
@@ -145,8 +146,9 @@ ContactStatus solve_local_coulomb(const Mat3& W, const Vec3& q, double mu, Vec3&
     const double ut1 = W(1, 0) * r[0] + q[1], ut2 = W(2, 0) * r[0] + q[2];
     return (ut1 == 0 && ut2 == 0) ? ContactStatus::stick : ContactStatus::slide;
   }
-  // Stick: u = 0.
-  const Vec3 stick = -W.ldlt().solve(q);
+  // Stick: u = 0. W need not be symmetric (fclib's Delassus matrices are not exactly): a general
+  // pivoted LU, never LDLT, which would read only one triangle.
+  const Vec3 stick = -W.partialPivLu().solve(q);
   if (stick[0] > 0 && std::hypot(stick[1], stick[2]) <= mu * stick[0]) {
     r = stick;
     return ContactStatus::stick;
