@@ -2,3 +2,4 @@
 from . import _core
 
 __version__ = "0.1.0"
+from .fclib import FrictionProblem, frictional_error
