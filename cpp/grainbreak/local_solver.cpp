@@ -1,15 +1,21 @@
 // Exact solution of the single-point Signorini-Coulomb problem.
 //
-// With r_n eliminated through u_n = 0, a sliding solution satisfies (2-vectors, t-plane)
-//   r_t = rho d,  |d| = 1,  r_n = c - g.r_t,  rho = mu r_n = mu c / (1 + mu g.d),
-//   u_t = A r_t + b  anti-parallel to d,
-// with A = W_tt - W_tn W_nt / W_nn (Schur complement), b = q_t - W_tn q_n / W_nn,
-// c = -q_n / W_nn and g = W_nt / W_nn. This leaves one scalar equation in the slip angle phi:
-//   f(phi) = cross(u_t(phi), d(phi)) = 0  with  u_t . d < 0.
+// Closed contact (u_n = 0) eliminates r_n:  r_n = c - g.r_t,  u_t = A r_t + b  (2-vectors, t-plane)
+// with A = W_tt - W_tn W_nt / W_nn (Schur complement), b = q_t - W_tn q_n / W_nn, c = -q_n / W_nn,
+// g = W_nt / W_nn.
+//   stick:  u_t = 0            ->  r_t = -A^{-1} b, admissible when |r_t| <= mu r_n;
+//   slide:  u_t = -s r_t, s > 0 (the slip velocity opposes r_t)  ->  r_t(s) = -(A + s I)^{-1} b,
+//           and |r_t(s)| = mu r_n(s) = mu (c - g.r_t(s)): one scalar equation in the slip rate s.
+// H(s) = mu r_n(s) - |r_t(s)| is < 0 at s = 0 when stick is not admissible and tends to mu c > 0 as
+// s -> infinity, so a root is bracketed; it is found by Newton on G(s) = 1/|r_t| - 1/(mu r_n)
+// (nearly linear in s, the Moré-Sorensen trick) safeguarded by bisection on the sign of H. Every s
+// in the bracket gives u_n = 0 and u_t antiparallel to r_t exactly; only |r_t| = mu r_n is iterated,
+// to round-off. No trigonometry, a 2x2 solve per iteration.
 #include "grainbreak/local_solver.hpp"
 
 #include <Eigen/LU>
 #include <cmath>
+#include <limits>
 
 namespace grainbreak {
 
@@ -18,103 +24,59 @@ namespace {
 using Vec2 = Eigen::Vector2d;
 using Mat2 = Eigen::Matrix2d;
 
-inline double cross2(const Vec2& x, const Vec2& y) { return x[0] * y[1] - x[1] * y[0]; }
-
-struct SlideProblem {
+struct ClosedContact {
   Mat2 A;
   Vec2 b, g;
-  double c, mu;
+  double c = 0, mu = 0;
 
-  // rho(phi); returns false where the denominator 1 + mu g.d is not positive.
-  bool rho(const Vec2& d, double& value) const {
-    const double den = 1.0 + mu * g.dot(d);
-    if (!(den > 1e-300)) return false;
-    value = mu * c / den;
-    return true;
-  }
-  // f(phi) and f'(phi).
-  bool residual(double phi, double& f, double& df) const {
-    const Vec2 d(std::cos(phi), std::sin(phi));
-    const Vec2 dp(-d[1], d[0]);
-    double r;
-    if (!rho(d, r)) return false;
-    const double den = 1.0 + mu * g.dot(d);
-    const double drho = -mu * c * mu * g.dot(dp) / (den * den);
-    const Vec2 Ad = A * d, Adp = A * dp;
-    f = r * cross2(Ad, d) + cross2(b, d);
-    df = drho * cross2(Ad, d) + r * (cross2(Adp, d) + cross2(Ad, dp)) + cross2(b, dp);
-    return true;
-  }
-  // A root is a solution when rho > 0 and u_t points against d.
-  bool admissible(double phi) const {
-    const Vec2 d(std::cos(phi), std::sin(phi));
-    double r;
-    if (!rho(d, r) || !(r > 0)) return false;
-    const Vec2 ut = r * (A * d) + b;
-    return ut.dot(d) <= 0;
+  // r_t(s) = -(A + sI)^{-1} b, its derivative -(A + sI)^{-1} r_t, and r_n(s) = c - g.r_t.
+  // Needs det(A + sI) > 0, true for s >= 0 once det A > 0 and tr A > 0 (checked by the caller).
+  void eval(double s, Vec2& rt, Vec2& drt, double& rn) const {
+    const double m00 = A(0, 0) + s, m11 = A(1, 1) + s, m01 = A(0, 1), m10 = A(1, 0);
+    const double inv_det = 1.0 / (m00 * m11 - m01 * m10);
+    rt[0] = -(m11 * b[0] - m01 * b[1]) * inv_det;
+    rt[1] = -(m00 * b[1] - m10 * b[0]) * inv_det;
+    drt[0] = -(m11 * rt[0] - m01 * rt[1]) * inv_det;
+    drt[1] = -(m00 * rt[1] - m10 * rt[0]) * inv_det;
+    rn = c - g.dot(rt);
   }
 };
 
-Vec3 slide_impulse(const SlideProblem& p, double phi) {
-  const Vec2 d(std::cos(phi), std::sin(phi));
-  double rho = 0;
-  p.rho(d, rho);
-  return Vec3(rho / p.mu, rho * d[0], rho * d[1]);
-}
+Vec3 to_impulse(double rn, const Vec2& rt) { return Vec3(rn, rt[0], rt[1]); }
 
-// Newton on phi from a guess; falls back to a bracketing scan of [0, 2 pi) with bisection.
-double solve_slip_angle(const SlideProblem& p, double phi0) {
-  double phi = phi0;
-  for (int it = 0; it < 30; ++it) {
-    double f, df;
-    if (!p.residual(phi, f, df) || df == 0) break;
-    const double step = f / df;
-    if (!std::isfinite(step) || std::abs(step) > 1.0) break;
-    phi -= step;
-    if (std::abs(step) < 1e-15) {
-      if (p.admissible(phi)) return phi;
-      break;
+// Slip rate s > 0 with |r_t(s)| = mu r_n(s), given H(0) < 0.
+double solve_slip_rate(const ClosedContact& p) {
+  constexpr double eps = std::numeric_limits<double>::epsilon();
+  Vec2 rt, drt;
+  double rn;
+  // Upper end of the bracket: |r_t(s)| ~ |b|/s for large s.
+  double lo = 0, hi = p.b.norm() / (p.mu * p.c) + p.A.cwiseAbs().maxCoeff();
+  for (int k = 0; k < 2100; ++k) {
+    p.eval(hi, rt, drt, rn);
+    if (p.mu * rn - rt.norm() >= 0) break;
+    lo = hi;
+    hi *= 2;
+  }
+  // Start from the lower end (Newton on the concave G climbs monotonically from there).
+  double s = lo;
+  for (int it = 0; it < 200; ++it) {
+    p.eval(s, rt, drt, rn);
+    const double nrt = rt.norm();
+    const double h = p.mu * rn - nrt;
+    if (h == 0) return s;
+    if (h < 0) lo = std::max(lo, s);
+    else hi = std::min(hi, s);
+    double next = std::numeric_limits<double>::quiet_NaN();
+    if (rn > 0 && nrt > 0) {
+      const double G = 1.0 / nrt - 1.0 / (p.mu * rn);
+      const double dG = -rt.dot(drt) / (nrt * nrt * nrt) - p.g.dot(drt) / (p.mu * rn * rn);
+      next = s - G / dG;
     }
+    if (!(next > lo && next < hi)) next = (lo > 0 && hi > 4 * lo) ? std::sqrt(lo * hi) : 0.5 * (lo + hi);
+    if (std::abs(next - s) <= 2 * eps * next || hi - lo <= 2 * eps * hi) return next;
+    s = next;
   }
-  if (p.admissible(phi)) {
-    double f, df;
-    if (p.residual(phi, f, df) && std::abs(f) < 1e-13 * (p.b.norm() + 1e-300)) return phi;
-  }
-  // Scan for sign changes of f among admissible angles, then bisect to round-off.
-  constexpr int samples = 72;
-  const double two_pi = 2.0 * M_PI;
-  double best_phi = phi0, best_f = INFINITY;
-  double prev_phi = phi0, prev_f = 0, df = 0;
-  bool prev_ok = p.residual(prev_phi, prev_f, df);
-  for (int k = 1; k <= samples; ++k) {
-    const double cur_phi = phi0 + two_pi * k / samples;
-    double cur_f;
-    const bool ok = p.residual(cur_phi, cur_f, df);
-    if (ok && prev_ok && (prev_f == 0 || (prev_f < 0) != (cur_f < 0))) {
-      double lo = prev_phi, hi = cur_phi, flo = prev_f;
-      for (int it = 0; it < 200 && hi - lo > 1e-16 * (1 + std::abs(lo)); ++it) {
-        const double mid = 0.5 * (lo + hi);
-        double fm;
-        if (!p.residual(mid, fm, df)) break;
-        if ((fm < 0) == (flo < 0)) {
-          lo = mid;
-          flo = fm;
-        } else {
-          hi = mid;
-        }
-      }
-      const double root = 0.5 * (lo + hi);
-      double fr;
-      if (p.admissible(root) && p.residual(root, fr, df) && std::abs(fr) < best_f) {
-        best_f = std::abs(fr);
-        best_phi = root;
-      }
-    }
-    prev_phi = cur_phi;
-    prev_f = cur_f;
-    prev_ok = ok;
-  }
-  return best_phi;
+  return s;
 }
 
 }  // namespace
@@ -146,15 +108,7 @@ ContactStatus solve_local_coulomb(const Mat3& W, const Vec3& q, double mu, Vec3&
     const double ut1 = W(1, 0) * r[0] + q[1], ut2 = W(2, 0) * r[0] + q[2];
     return (ut1 == 0 && ut2 == 0) ? ContactStatus::stick : ContactStatus::slide;
   }
-  // Stick: u = 0. W need not be symmetric (fclib's Delassus matrices are not exactly): a general
-  // pivoted LU, never LDLT, which would read only one triangle.
-  const Vec3 stick = -W.partialPivLu().solve(q);
-  if (stick[0] > 0 && std::hypot(stick[1], stick[2]) <= mu * stick[0]) {
-    r = stick;
-    return ContactStatus::stick;
-  }
-  // Slide: one equation in the slip angle.
-  SlideProblem p;
+  ClosedContact p;
   const Vec2 Wtn(W(1, 0), W(2, 0));
   const Vec2 Wnt(W(0, 1), W(0, 2));
   p.A = W.block<2, 2>(1, 1) - Wtn * Wnt.transpose() / Wnn;
@@ -162,9 +116,28 @@ ContactStatus solve_local_coulomb(const Mat3& W, const Vec3& q, double mu, Vec3&
   p.c = -q[0] / Wnn;
   p.g = Wnt / Wnn;
   p.mu = mu;
-  const double nb = p.b.norm();
-  const double phi0 = nb > 0 ? std::atan2(-p.b[1], -p.b[0]) : std::atan2(stick[2], stick[1]);
-  r = slide_impulse(p, solve_slip_angle(p, phi0));
+  if (!(p.A.determinant() > 0 && p.A.trace() > 0)) {
+    // Not reachable for a W whose symmetric part is positive definite and symmetric W; kept
+    // exact for any invertible W: stick by LU, else report the stick impulse's failure.
+    const Vec3 stick = -W.partialPivLu().solve(q);
+    if (stick[0] > 0 && std::hypot(stick[1], stick[2]) <= mu * stick[0]) {
+      r = stick;
+      return ContactStatus::stick;
+    }
+    throw NumericalError("local Coulomb problem: the tangential Schur complement of W is not positive definite");
+  }
+  Vec2 rt, drt;
+  double rn;
+  // Stick: u = 0, i.e. s = 0.
+  p.eval(0.0, rt, drt, rn);
+  if (rn > 0 && rt.norm() <= mu * rn) {
+    r = to_impulse(rn, rt);
+    return ContactStatus::stick;
+  }
+  // Slide.
+  const double s = solve_slip_rate(p);
+  p.eval(s, rt, drt, rn);
+  r = to_impulse(rn, rt);
   return ContactStatus::slide;
 }
 

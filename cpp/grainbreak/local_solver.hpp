@@ -8,7 +8,8 @@ enum class ContactStatus : int8_t { open = 0, stick = 1, slide = 2 };
 
 // Solves  u = W r + q,  0 <= r_n _|_ u_n >= 0,  |r_t| <= mu r_n,  r_t = -mu r_n u_t/|u_t| if u_t != 0,
 // with W symmetric positive definite (normal component first). Returns the status; r is exact to
-// round-off (open / stick in closed form, slide by a safeguarded Newton iteration on the slip angle).
+// round-off (open / stick in closed form, slide by a bracketed Newton iteration on the slip rate).
+// W need not be symmetric; its symmetric part must be positive definite.
 ContactStatus solve_local_coulomb(const Mat3& W, const Vec3& q, double mu, Vec3& r);
 
 // Squared norm of Siconos' natural-map residual of one point (fc3d_compute_error, MODEL.md §6):
