@@ -1,6 +1,7 @@
 // NLGS on a given sparse problem u = W r + q (fclib_local), with the exact local solver.
 #include "grainbreak/frictional_problem.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <Eigen/Eigenvalues>
 #include <Eigen/LU>
@@ -98,32 +99,144 @@ double frictional_error(const FrictionProblemData& p, const std::vector<double>&
   return scale > 0 ? std::sqrt(sum) / scale : std::sqrt(sum);
 }
 
+namespace {
+
+// W split in 3x3 blocks, stored by block columns: column block j holds W_ij for every row block i
+// with a nonzero, as 4x3 column-major (4th row 0) so that u_i += W_ij d is three 4-wide FMAs.
+struct BlockColumns {
+  std::vector<int> col_ptr;    // contacts + 1
+  std::vector<int> row_block;  // blocks
+  std::vector<double> values;  // 12 per block
+};
+
+BlockColumns block_columns(const FrictionProblemData& p) {
+  const int nc = p.contacts;
+  // Block pattern per row block (sorted unique column blocks).
+  std::vector<std::vector<int>> cols(nc);
+  for (int i = 0; i < nc; ++i) {
+    std::vector<int>& c = cols[i];
+    for (int row = 3 * i; row < 3 * i + 3; ++row)
+      for (int k = p.row_ptr[row]; k < p.row_ptr[row + 1]; ++k) c.push_back(p.col_index[k] / 3);
+    std::sort(c.begin(), c.end());
+    c.erase(std::unique(c.begin(), c.end()), c.end());
+  }
+  BlockColumns B;
+  B.col_ptr.assign(nc + 1, 0);
+  for (int i = 0; i < nc; ++i)
+    for (int j : cols[i]) ++B.col_ptr[j + 1];
+  for (int j = 0; j < nc; ++j) B.col_ptr[j + 1] += B.col_ptr[j];
+  const int blocks = B.col_ptr[nc];
+  B.row_block.resize(blocks);
+  B.values.assign(12 * std::size_t(blocks), 0.0);
+  // Block index of (i, j) for each row block's pattern entry, filled column by column (rows ascending).
+  std::vector<std::vector<int>> where(nc);
+  std::vector<int> next(B.col_ptr.begin(), B.col_ptr.end() - 1);
+  for (int i = 0; i < nc; ++i) {
+    where[i].resize(cols[i].size());
+    for (std::size_t a = 0; a < cols[i].size(); ++a) {
+      const int b = next[cols[i][a]]++;
+      B.row_block[b] = i;
+      where[i][a] = b;
+    }
+  }
+  for (int i = 0; i < nc; ++i)
+    for (int row = 3 * i; row < 3 * i + 3; ++row)
+      for (int k = p.row_ptr[row]; k < p.row_ptr[row + 1]; ++k) {
+        const int col = p.col_index[k];
+        const auto it = std::lower_bound(cols[i].begin(), cols[i].end(), col / 3);
+        const int b = where[i][it - cols[i].begin()];
+        B.values[12 * std::size_t(b) + 4 * (col % 3) + (row - 3 * i)] += p.values[k];
+      }
+  return B;
+}
+
+// u (padded, 4 per contact) = W r + q from the original compressed rows.
+void fresh_velocity(const FrictionProblemData& p, const std::vector<double>& r, std::vector<double>& u4) {
+  for (int i = 0; i < p.contacts; ++i) {
+    double u[3] = {p.q[3 * i], p.q[3 * i + 1], p.q[3 * i + 2]};
+    add_row_block(p, r, i, u);
+    u4[4 * i] = u[0];
+    u4[4 * i + 1] = u[1];
+    u4[4 * i + 2] = u[2];
+    u4[4 * i + 3] = 0;
+  }
+}
+
+// MODEL.md §6 error from r and u (padded), O(n).
+double error_from(const FrictionProblemData& p, const std::vector<double>& r, const std::vector<double>& u4,
+                  double norm_q2) {
+  double sum = 0, nr2 = 0, nu2 = 0;
+  for (int i = 0; i < p.contacts; ++i) {
+    const Vec3 ri(r[3 * i], r[3 * i + 1], r[3 * i + 2]);
+    const Vec3 ui(u4[4 * i], u4[4 * i + 1], u4[4 * i + 2]);
+    sum += local_error_squared(ri, ui, p.mu[i]);
+    nr2 += ri.squaredNorm();
+    nu2 += ui.squaredNorm();
+  }
+  const double scale = std::sqrt(std::max({norm_q2, nr2, nu2}));
+  return scale > 0 ? std::sqrt(sum) / scale : std::sqrt(sum);
+}
+
+}  // namespace
+
 SolveInfo solve_nlgs(const FrictionProblemData& p, std::vector<double>& r, double tolerance,
                      int max_iterations) {
   validate(p);
-  if (long(r.size()) != 3L * p.contacts) r.assign(3 * p.contacts, 0.0);
-  std::vector<Mat3> Wii(p.contacts);
-  for (int i = 0; i < p.contacts; ++i) Wii[i] = diagonal_block(p, i);
+  const int nc = p.contacts;
+  if (long(r.size()) != 3L * nc) r.assign(3 * nc, 0.0);
+  for (std::size_t k = 0; k < r.size(); ++k)
+    if (!std::isfinite(r[k])) throw InputError("frictional problem: r0[" + std::to_string(k) + "] is not finite");
+  std::vector<Mat3> Wii(nc);
+  for (int i = 0; i < nc; ++i) Wii[i] = diagonal_block(p, i);
+  const BlockColumns B = block_columns(p);
+  double norm_q2 = 0;
+  for (double v : p.q) norm_q2 += v * v;
 
+  // u = W r + q is kept up to date: each local update d = r_i' - r_i adds column block i times d
+  // (the same work as Siconos' row-block product), so the full error costs O(n) per sweep. Round-off
+  // drift is removed by recomputing u from W every `refresh` sweeps and before any stop.
+  constexpr int refresh = 64;
+  std::vector<double> u4(4 * std::size_t(nc));
   SolveInfo info;
   const auto t0 = std::chrono::steady_clock::now();
-  info.error = frictional_error(p, r);
-  while (info.error > tolerance && info.iterations < max_iterations) {
-    // One Gauss-Seidel sweep: local velocity from the latest impulses, exact local solve.
-    for (int i = 0; i < p.contacts; ++i) {
-      Vec3 ri(r[3 * i], r[3 * i + 1], r[3 * i + 2]);
-      double u[3] = {p.q[3 * i], p.q[3 * i + 1], p.q[3 * i + 2]};
-      add_row_block(p, r, i, u);
-      const Vec3 qloc = Vec3(u[0], u[1], u[2]) - Wii[i] * ri;
-      solve_local_coulomb(Wii[i], qloc, p.mu[i], ri);
-      r[3 * i] = ri[0];
-      r[3 * i + 1] = ri[1];
-      r[3 * i + 2] = ri[2];
+  fresh_velocity(p, r, u4);
+  info.error = error_from(p, r, u4, norm_q2);
+  bool fresh = true;
+  while (!(info.error <= tolerance) && info.iterations < max_iterations) {
+    for (int i = 0; i < nc; ++i) {
+      double* ri = &r[3 * i];
+      double* ui = &u4[4 * i];
+      const Vec3 rold(ri[0], ri[1], ri[2]);
+      const Vec3 qloc = Vec3(ui[0], ui[1], ui[2]) - Wii[i] * rold;
+      if (qloc[0] >= 0 && rold[0] == 0 && rold[1] == 0 && rold[2] == 0) continue;  // stays open
+      Vec3 rnew;
+      solve_local_coulomb(Wii[i], qloc, p.mu[i], rnew);
+      const double d0 = rnew[0] - rold[0], d1 = rnew[1] - rold[1], d2 = rnew[2] - rold[2];
+      if (d0 == 0 && d1 == 0 && d2 == 0) continue;
+      ri[0] = rnew[0];
+      ri[1] = rnew[1];
+      ri[2] = rnew[2];
+      for (int b = B.col_ptr[i]; b < B.col_ptr[i + 1]; ++b) {
+        double* uj = &u4[4 * std::size_t(B.row_block[b])];
+        const double* w = &B.values[12 * std::size_t(b)];
+        for (int t = 0; t < 4; ++t) uj[t] += w[t] * d0 + w[4 + t] * d1 + w[8 + t] * d2;
+      }
     }
     ++info.iterations;
-    info.error = frictional_error(p, r);
+    fresh = info.iterations % refresh == 0;
+    if (fresh) fresh_velocity(p, r, u4);
+    info.error = error_from(p, r, u4, norm_q2);
     if (!std::isfinite(info.error))
       throw NumericalError("frictional problem: NaN in the solver at sweep " + std::to_string(info.iterations));
+    if (info.error <= tolerance && !fresh) {  // confirm on an exact u before stopping
+      fresh_velocity(p, r, u4);
+      fresh = true;
+      info.error = error_from(p, r, u4, norm_q2);
+    }
+  }
+  if (!fresh) {
+    fresh_velocity(p, r, u4);
+    info.error = error_from(p, r, u4, norm_q2);
   }
   info.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   info.converged = info.error <= tolerance;

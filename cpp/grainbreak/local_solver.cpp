@@ -81,8 +81,10 @@ double solve_slip_rate(const ClosedContact& p) {
 
 }  // namespace
 
+// sqrt(x^2 + y^2) rather than std::hypot (several times slower); impulses and velocities are far
+// from the 1e154 where the square overflows.
 Vec3 project_on_cone(const Vec3& r, double mu) {
-  const double normT = std::hypot(r[1], r[2]);
+  const double normT = std::sqrt(r[1] * r[1] + r[2] * r[2]);
   if (mu * normT <= -r[0]) return Vec3::Zero();
   if (normT <= mu * r[0]) return r;
   const double rn = (r[0] + mu * normT) / (1.0 + mu * mu);
@@ -90,7 +92,7 @@ Vec3 project_on_cone(const Vec3& r, double mu) {
 }
 
 double local_error_squared(const Vec3& r, const Vec3& u, double mu) {
-  const double normUT = std::hypot(u[1], u[2]);
+  const double normUT = std::sqrt(u[1] * u[1] + u[2] * u[2]);
   const Vec3 x(r[0] - (u[0] + mu * normUT), r[1] - u[1], r[2] - u[2]);
   return (r - project_on_cone(x, mu)).squaredNorm();
 }
