@@ -3,7 +3,6 @@
 
 #include <algorithm>
 #include <chrono>
-#include <Eigen/Eigenvalues>
 #include <Eigen/LU>
 #include <cmath>
 
@@ -74,10 +73,10 @@ void validate(const FrictionProblemData& p) {
       throw InputError("frictional problem: mu[" + std::to_string(i) + "] must be finite and >= 0");
     // Positive definite in the sense x.W x > 0 for x != 0: the symmetric part's eigenvalues (W is
     // not exactly symmetric in real fclib problems).
+    // Sylvester's criterion on the symmetric part (leading principal minors > 0).
     const Mat3 W = diagonal_block(p, i);
     const Mat3 S = 0.5 * (W + W.transpose());
-    const Eigen::SelfAdjointEigenSolver<Mat3> eig(S, Eigen::EigenvaluesOnly);
-    if (!(W(0, 0) > 0) || eig.info() != Eigen::Success || !(eig.eigenvalues().minCoeff() > 0))
+    if (!(S(0, 0) > 0 && S(0, 0) * S(1, 1) - S(0, 1) * S(0, 1) > 0 && S.determinant() > 0))
       throw InputError("frictional problem: diagonal block of contact " + std::to_string(i) +
                        " is not positive definite");
   }
@@ -110,44 +109,49 @@ struct BlockColumns {
 };
 
 BlockColumns block_columns(const FrictionProblemData& p) {
+  // O(nnz), no sorting: slot[j] maps column block j to its block in the current row block.
   const int nc = p.contacts;
-  // Block pattern per row block (sorted unique column blocks).
-  std::vector<std::vector<int>> cols(nc);
+  std::vector<int> slot(nc, -1), pair_row, pair_col, pair_of_entry(p.values.size());
+  std::vector<int> row_start(nc + 1, 0);
   for (int i = 0; i < nc; ++i) {
-    std::vector<int>& c = cols[i];
-    for (int row = 3 * i; row < 3 * i + 3; ++row)
-      for (int k = p.row_ptr[row]; k < p.row_ptr[row + 1]; ++k) c.push_back(p.col_index[k] / 3);
-    std::sort(c.begin(), c.end());
-    c.erase(std::unique(c.begin(), c.end()), c.end());
-  }
-  BlockColumns B;
-  B.col_ptr.assign(nc + 1, 0);
-  for (int i = 0; i < nc; ++i)
-    for (int j : cols[i]) ++B.col_ptr[j + 1];
-  for (int j = 0; j < nc; ++j) B.col_ptr[j + 1] += B.col_ptr[j];
-  const int blocks = B.col_ptr[nc];
-  B.row_block.resize(blocks);
-  B.values.assign(12 * std::size_t(blocks), 0.0);
-  // Block index of (i, j) for each row block's pattern entry, filled column by column (rows ascending).
-  std::vector<std::vector<int>> where(nc);
-  std::vector<int> next(B.col_ptr.begin(), B.col_ptr.end() - 1);
-  for (int i = 0; i < nc; ++i) {
-    where[i].resize(cols[i].size());
-    for (std::size_t a = 0; a < cols[i].size(); ++a) {
-      const int b = next[cols[i][a]]++;
-      B.row_block[b] = i;
-      where[i][a] = b;
-    }
-  }
-  for (int i = 0; i < nc; ++i)
+    row_start[i] = int(pair_row.size());
     for (int row = 3 * i; row < 3 * i + 3; ++row)
       for (int k = p.row_ptr[row]; k < p.row_ptr[row + 1]; ++k) {
-        const int col = p.col_index[k];
-        const auto it = std::lower_bound(cols[i].begin(), cols[i].end(), col / 3);
-        const int b = where[i][it - cols[i].begin()];
-        B.values[12 * std::size_t(b) + 4 * (col % 3) + (row - 3 * i)] += p.values[k];
+        const int j = p.col_index[k] / 3;
+        if (slot[j] < 0) {
+          slot[j] = int(pair_row.size());
+          pair_row.push_back(i);
+          pair_col.push_back(j);
+        }
+        pair_of_entry[k] = slot[j];
       }
+    for (int b = row_start[i]; b < int(pair_row.size()); ++b) slot[pair_col[b]] = -1;
+  }
+  const int blocks = int(pair_row.size());
+  BlockColumns B;
+  B.col_ptr.assign(nc + 1, 0);
+  for (int b = 0; b < blocks; ++b) ++B.col_ptr[pair_col[b] + 1];
+  for (int j = 0; j < nc; ++j) B.col_ptr[j + 1] += B.col_ptr[j];
+  std::vector<int> next(B.col_ptr.begin(), B.col_ptr.end() - 1), position(blocks);
+  B.row_block.resize(blocks);
+  for (int b = 0; b < blocks; ++b) {  // row blocks ascending within each column
+    position[b] = next[pair_col[b]]++;
+    B.row_block[position[b]] = pair_row[b];
+  }
+  B.values.assign(12 * std::size_t(blocks), 0.0);
+  for (int row = 0; row < 3 * nc; ++row)
+    for (int k = p.row_ptr[row]; k < p.row_ptr[row + 1]; ++k)
+      B.values[12 * std::size_t(position[pair_of_entry[k]]) + 4 * (p.col_index[k] % 3) + row % 3] += p.values[k];
   return B;
+}
+
+// u += w d for a padded 4x3 column-major block (three 4-wide FMAs once vectorized; w and u never
+// overlap, which the restrict qualifiers tell the compiler).
+inline void add_block_times(const double* __restrict w, double d0, double d1, double d2,
+                            double* __restrict u) {
+  using Vec4 = Eigen::Matrix<double, 4, 1>;
+  Eigen::Map<Vec4> U(u);
+  U += Eigen::Map<const Vec4>(w) * d0 + Eigen::Map<const Vec4>(w + 4) * d1 + Eigen::Map<const Vec4>(w + 8) * d2;
 }
 
 // u (padded, 4 per contact) = W r + q from the original compressed rows.
@@ -197,6 +201,7 @@ SolveInfo solve_nlgs(const FrictionProblemData& p, std::vector<double>& r, doubl
   // drift is removed by recomputing u from W every `refresh` sweeps and before any stop.
   constexpr int refresh = 64;
   std::vector<double> u4(4 * std::size_t(nc));
+  std::vector<double> slip(nc, 0.0);  // last slip rate per contact: the local solver's warm start
   SolveInfo info;
   const auto t0 = std::chrono::steady_clock::now();
   fresh_velocity(p, r, u4);
@@ -210,17 +215,14 @@ SolveInfo solve_nlgs(const FrictionProblemData& p, std::vector<double>& r, doubl
       const Vec3 qloc = Vec3(ui[0], ui[1], ui[2]) - Wii[i] * rold;
       if (qloc[0] >= 0 && rold[0] == 0 && rold[1] == 0 && rold[2] == 0) continue;  // stays open
       Vec3 rnew;
-      solve_local_coulomb(Wii[i], qloc, p.mu[i], rnew);
+      solve_local_coulomb(Wii[i], qloc, p.mu[i], rnew, slip[i]);
       const double d0 = rnew[0] - rold[0], d1 = rnew[1] - rold[1], d2 = rnew[2] - rold[2];
       if (d0 == 0 && d1 == 0 && d2 == 0) continue;
       ri[0] = rnew[0];
       ri[1] = rnew[1];
       ri[2] = rnew[2];
-      for (int b = B.col_ptr[i]; b < B.col_ptr[i + 1]; ++b) {
-        double* uj = &u4[4 * std::size_t(B.row_block[b])];
-        const double* w = &B.values[12 * std::size_t(b)];
-        for (int t = 0; t < 4; ++t) uj[t] += w[t] * d0 + w[4 + t] * d1 + w[8 + t] * d2;
-      }
+      for (int b = B.col_ptr[i]; b < B.col_ptr[i + 1]; ++b)
+        add_block_times(&B.values[12 * std::size_t(b)], d0, d1, d2, &u4[4 * std::size_t(B.row_block[b])]);
     }
     ++info.iterations;
     fresh = info.iterations % refresh == 0;

@@ -44,36 +44,36 @@ struct ClosedContact {
 
 Vec3 to_impulse(double rn, const Vec2& rt) { return Vec3(rn, rt[0], rt[1]); }
 
-// Slip rate s > 0 with |r_t(s)| = mu r_n(s), given H(0) < 0.
-double solve_slip_rate(const ClosedContact& p) {
+// Slip rate s > 0 with |r_t(s)| = mu r_n(s), given H(0) < 0; `guess` (e.g. the slip rate this
+// contact had in the previous sweep) only sets where Newton starts, never the result.
+double solve_slip_rate(const ClosedContact& p, double guess) {
   constexpr double eps = std::numeric_limits<double>::epsilon();
+  constexpr double inf = std::numeric_limits<double>::infinity();
   Vec2 rt, drt;
   double rn;
-  // Upper end of the bracket: |r_t(s)| ~ |b|/s for large s.
-  double lo = 0, hi = p.b.norm() / (p.mu * p.c) + p.A.cwiseAbs().maxCoeff();
-  for (int k = 0; k < 2100; ++k) {
-    p.eval(hi, rt, drt, rn);
-    if (p.mu * rn - rt.norm() >= 0) break;
-    lo = hi;
-    hi *= 2;
-  }
-  // Start from the lower end (Newton on the concave G climbs monotonically from there).
-  double s = lo;
-  for (int it = 0; it < 200; ++it) {
+  double lo = 0, hi = inf;
+  // Where to look for an upper end: |r_t(s)| ~ |b|/s for large s.
+  const double expand_from = p.b.norm() / (p.mu * p.c) + p.A.cwiseAbs().maxCoeff();
+  double s = (guess > 0 && guess < inf) ? guess : 0.0;
+  for (int it = 0; it < 2300; ++it) {
     p.eval(s, rt, drt, rn);
     const double nrt = rt.norm();
     const double h = p.mu * rn - nrt;
     if (h == 0) return s;
     if (h < 0) lo = std::max(lo, s);
     else hi = std::min(hi, s);
+    // Newton on G = 1/|r_t| - 1/(mu r_n), nearly linear in s; safeguarded by the bracket.
     double next = std::numeric_limits<double>::quiet_NaN();
     if (rn > 0 && nrt > 0) {
       const double G = 1.0 / nrt - 1.0 / (p.mu * rn);
       const double dG = -rt.dot(drt) / (nrt * nrt * nrt) - p.g.dot(drt) / (p.mu * rn * rn);
       next = s - G / dG;
     }
-    if (!(next > lo && next < hi)) next = (lo > 0 && hi > 4 * lo) ? std::sqrt(lo * hi) : 0.5 * (lo + hi);
-    if (std::abs(next - s) <= 2 * eps * next || hi - lo <= 2 * eps * hi) return next;
+    if (!(next > lo && next < hi)) {
+      if (hi == inf) next = lo > 0 ? 4 * lo : expand_from;
+      else next = (lo > 0 && hi > 4 * lo) ? std::sqrt(lo * hi) : 0.5 * (lo + hi);
+    }
+    if (std::abs(next - s) <= 2 * eps * next || (hi < inf && hi - lo <= 2 * eps * hi)) return next;
     s = next;
   }
   return s;
@@ -98,6 +98,11 @@ double local_error_squared(const Vec3& r, const Vec3& u, double mu) {
 }
 
 ContactStatus solve_local_coulomb(const Mat3& W, const Vec3& q, double mu, Vec3& r) {
+  double slip_rate = 0;
+  return solve_local_coulomb(W, q, mu, r, slip_rate);
+}
+
+ContactStatus solve_local_coulomb(const Mat3& W, const Vec3& q, double mu, Vec3& r, double& slip_rate) {
   // Open: r = 0 leaves u = q with u_n >= 0.
   if (q[0] >= 0) {
     r.setZero();
@@ -137,7 +142,8 @@ ContactStatus solve_local_coulomb(const Mat3& W, const Vec3& q, double mu, Vec3&
     return ContactStatus::stick;
   }
   // Slide.
-  const double s = solve_slip_rate(p);
+  const double s = solve_slip_rate(p, slip_rate);
+  slip_rate = s;
   p.eval(s, rt, drt, rn);
   r = to_impulse(rn, rt);
   return ContactStatus::slide;

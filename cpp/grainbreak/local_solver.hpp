@@ -12,6 +12,11 @@ enum class ContactStatus : int8_t { open = 0, stick = 1, slide = 2 };
 // W need not be symmetric; its symmetric part must be positive definite.
 ContactStatus solve_local_coulomb(const Mat3& W, const Vec3& q, double mu, Vec3& r);
 
+// The same, with the slip rate s (u_t = -s r_t) as a hint in and, when it slides, the solution's
+// out (left unchanged otherwise): a warm start for repeated solves of one contact (NLGS sweeps). The hint only decides
+// where the iteration starts; the result is the same exact solution.
+ContactStatus solve_local_coulomb(const Mat3& W, const Vec3& q, double mu, Vec3& r, double& slip_rate);
+
 // Squared norm of Siconos' natural-map residual of one point (fc3d_compute_error, MODEL.md §6):
 // e = r - P_K(r - (u + mu |u_t| e_n)).
 double local_error_squared(const Vec3& r, const Vec3& u, double mu);
