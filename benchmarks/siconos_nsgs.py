@@ -14,12 +14,12 @@ and Siconos' Python wrapper needs scipy to take a sparse matrix, hence the text 
 
 What is run: ``solver_options_create(SICONOS_FRICTION_3D_NSGS)`` with every option at its default
 except the tolerance (dparam[SICONOS_DPARAM_TOL]) and the sweep cap (iparam[SICONOS_IPARAM_MAX_ITER]),
-from r = 0, natural contact order. The default local solver (Siconos 4.4) is
-SICONOS_FRICTION_3D_ONECONTACT_NSN_GP_HYBRID: Alart-Curnier nonsmooth Newton on the 3x3 problem with
-a line search, falling back to a projection fixed point.
+from r = 0, natural contact order. The default local solver (fc3d_nsgs_set_default in Siconos'
+source; not re-checked in the Debian 4.4 binary) is SICONOS_FRICTION_3D_ONECONTACT_NSN_GP_HYBRID:
+Alart-Curnier nonsmooth Newton on the 3x3 problem with a line search and a projection fallback.
 
 How Siconos decides to stop (its default error evaluation, found by reading fc3d_nsgs.c and
-checked on the installed options: iparam[SICONOS_FRICTION_3D_IPARAM_ERROR_EVALUATION] =
+checked on the installed Debian 4.4 options: iparam[SICONOS_FRICTION_3D_IPARAM_ERROR_EVALUATION] =
 SICONOS_FRICTION_3D_NSGS_ERROR_EVALUATION_LIGHT_WITH_FULL_FINAL = 2, evaluation frequency 0):
 
 * during a sweep it sums the squared change of each contact's impulse; after the sweep the
@@ -27,8 +27,12 @@ SICONOS_FRICTION_3D_NSGS_ERROR_EVALUATION_LIGHT_WITH_FULL_FINAL = 2, evaluation 
 * only when the light error is below a working tolerance (initially the user tolerance) does it
   compute the full error fc3d_compute_error (MODEL.md §6: natural-map residual, u = W r + q,
   divided by max(||q||, ||r||, ||u||)); it stops if that is below the tolerance, otherwise it
-  lowers the working tolerance (working = light * tol / full) and goes on;
+  lowers the working tolerance and goes on;
 * after the loop it computes the full error once more (reported as dparam[SICONOS_DPARAM_RESIDU]).
+
+Checks done here: Siconos' reported residual equals our numpy measure of its r (2.91235e-07 both on
+a random 4-contact problem), and its sweep counts on ../shared/fclib equal the reference table in
+../shared/fclib/README.md exactly, at 1e-4 and 1e-8, so the text-file conversion loses nothing.
 
 So (1) Siconos' sweep count is the first sweep at which BOTH the light error is below the working
 tolerance and the full error is below the tolerance; a solver that evaluates the full error after
