@@ -1,7 +1,9 @@
 // NLGS on a given sparse problem u = W r + q (fclib_local), with the exact local solver.
 #include "grainbreak/frictional_problem.hpp"
 
+#include <algorithm>
 #include <chrono>
+#include <Eigen/LU>
 #include <cmath>
 
 #include "grainbreak/local_solver.hpp"
@@ -69,8 +71,12 @@ void validate(const FrictionProblemData& p) {
   for (int i = 0; i < p.contacts; ++i) {
     if (!(p.mu[i] >= 0) || !std::isfinite(p.mu[i]))
       throw InputError("frictional problem: mu[" + std::to_string(i) + "] must be finite and >= 0");
+    // Positive definite in the sense x.W x > 0 for x != 0: the symmetric part's eigenvalues (W is
+    // not exactly symmetric in real fclib problems).
+    // Sylvester's criterion on the symmetric part (leading principal minors > 0).
     const Mat3 W = diagonal_block(p, i);
-    if (!(W(0, 0) > 0) || W.ldlt().info() != Eigen::Success || !(W.ldlt().vectorD().minCoeff() > 0))
+    const Mat3 S = 0.5 * (W + W.transpose());
+    if (!(S(0, 0) > 0 && S(0, 0) * S(1, 1) - S(0, 1) * S(0, 1) > 0 && S.determinant() > 0))
       throw InputError("frictional problem: diagonal block of contact " + std::to_string(i) +
                        " is not positive definite");
   }
@@ -92,32 +98,147 @@ double frictional_error(const FrictionProblemData& p, const std::vector<double>&
   return scale > 0 ? std::sqrt(sum) / scale : std::sqrt(sum);
 }
 
+namespace {
+
+// W split in 3x3 blocks, stored by block columns: column block j holds W_ij for every row block i
+// with a nonzero, as 4x3 column-major (4th row 0) so that u_i += W_ij d is three 4-wide FMAs.
+struct BlockColumns {
+  std::vector<int> col_ptr;    // contacts + 1
+  std::vector<int> row_block;  // blocks
+  std::vector<double> values;  // 12 per block
+};
+
+BlockColumns block_columns(const FrictionProblemData& p) {
+  // O(nnz), no sorting: slot[j] maps column block j to its block in the current row block.
+  const int nc = p.contacts;
+  std::vector<int> slot(nc, -1), pair_row, pair_col, pair_of_entry(p.values.size());
+  std::vector<int> row_start(nc + 1, 0);
+  for (int i = 0; i < nc; ++i) {
+    row_start[i] = int(pair_row.size());
+    for (int row = 3 * i; row < 3 * i + 3; ++row)
+      for (int k = p.row_ptr[row]; k < p.row_ptr[row + 1]; ++k) {
+        const int j = p.col_index[k] / 3;
+        if (slot[j] < 0) {
+          slot[j] = int(pair_row.size());
+          pair_row.push_back(i);
+          pair_col.push_back(j);
+        }
+        pair_of_entry[k] = slot[j];
+      }
+    for (int b = row_start[i]; b < int(pair_row.size()); ++b) slot[pair_col[b]] = -1;
+  }
+  const int blocks = int(pair_row.size());
+  BlockColumns B;
+  B.col_ptr.assign(nc + 1, 0);
+  for (int b = 0; b < blocks; ++b) ++B.col_ptr[pair_col[b] + 1];
+  for (int j = 0; j < nc; ++j) B.col_ptr[j + 1] += B.col_ptr[j];
+  std::vector<int> next(B.col_ptr.begin(), B.col_ptr.end() - 1), position(blocks);
+  B.row_block.resize(blocks);
+  for (int b = 0; b < blocks; ++b) {  // row blocks ascending within each column
+    position[b] = next[pair_col[b]]++;
+    B.row_block[position[b]] = pair_row[b];
+  }
+  B.values.assign(12 * std::size_t(blocks), 0.0);
+  for (int row = 0; row < 3 * nc; ++row)
+    for (int k = p.row_ptr[row]; k < p.row_ptr[row + 1]; ++k)
+      B.values[12 * std::size_t(position[pair_of_entry[k]]) + 4 * (p.col_index[k] % 3) + row % 3] += p.values[k];
+  return B;
+}
+
+// u += w d for a padded 4x3 column-major block (three 4-wide FMAs once vectorized; w and u never
+// overlap, which the restrict qualifiers tell the compiler).
+inline void add_block_times(const double* __restrict w, double d0, double d1, double d2,
+                            double* __restrict u) {
+  using Vec4 = Eigen::Matrix<double, 4, 1>;
+  Eigen::Map<Vec4> U(u);
+  U += Eigen::Map<const Vec4>(w) * d0 + Eigen::Map<const Vec4>(w + 4) * d1 + Eigen::Map<const Vec4>(w + 8) * d2;
+}
+
+// u (padded, 4 per contact) = W r + q from the original compressed rows.
+void fresh_velocity(const FrictionProblemData& p, const std::vector<double>& r, std::vector<double>& u4) {
+  for (int i = 0; i < p.contacts; ++i) {
+    double u[3] = {p.q[3 * i], p.q[3 * i + 1], p.q[3 * i + 2]};
+    add_row_block(p, r, i, u);
+    u4[4 * i] = u[0];
+    u4[4 * i + 1] = u[1];
+    u4[4 * i + 2] = u[2];
+    u4[4 * i + 3] = 0;
+  }
+}
+
+// MODEL.md §6 error from r and u (padded), O(n).
+double error_from(const FrictionProblemData& p, const std::vector<double>& r, const std::vector<double>& u4,
+                  double norm_q2) {
+  double sum = 0, nr2 = 0, nu2 = 0;
+  for (int i = 0; i < p.contacts; ++i) {
+    const Vec3 ri(r[3 * i], r[3 * i + 1], r[3 * i + 2]);
+    const Vec3 ui(u4[4 * i], u4[4 * i + 1], u4[4 * i + 2]);
+    sum += local_error_squared(ri, ui, p.mu[i]);
+    nr2 += ri.squaredNorm();
+    nu2 += ui.squaredNorm();
+  }
+  const double scale = std::sqrt(std::max({norm_q2, nr2, nu2}));
+  return scale > 0 ? std::sqrt(sum) / scale : std::sqrt(sum);
+}
+
+}  // namespace
+
 SolveInfo solve_nlgs(const FrictionProblemData& p, std::vector<double>& r, double tolerance,
                      int max_iterations) {
   validate(p);
-  if (long(r.size()) != 3L * p.contacts) r.assign(3 * p.contacts, 0.0);
-  std::vector<Mat3> Wii(p.contacts);
-  for (int i = 0; i < p.contacts; ++i) Wii[i] = diagonal_block(p, i);
+  const int nc = p.contacts;
+  if (long(r.size()) != 3L * nc) r.assign(3 * nc, 0.0);
+  for (std::size_t k = 0; k < r.size(); ++k)
+    if (!std::isfinite(r[k])) throw InputError("frictional problem: r0[" + std::to_string(k) + "] is not finite");
+  std::vector<Mat3> Wii(nc);
+  for (int i = 0; i < nc; ++i) Wii[i] = diagonal_block(p, i);
+  const BlockColumns B = block_columns(p);
+  double norm_q2 = 0;
+  for (double v : p.q) norm_q2 += v * v;
 
+  // u = W r + q is kept up to date: each local update d = r_i' - r_i adds column block i times d
+  // (the same work as Siconos' row-block product), so the full error costs O(n) per sweep. Round-off
+  // drift is removed by recomputing u from W every `refresh` sweeps and before any stop.
+  constexpr int refresh = 64;
+  std::vector<double> u4(4 * std::size_t(nc));
+  std::vector<double> slip(nc, 0.0);  // last slip rate per contact: the local solver's warm start
   SolveInfo info;
   const auto t0 = std::chrono::steady_clock::now();
-  info.error = frictional_error(p, r);
-  while (info.error > tolerance && info.iterations < max_iterations) {
-    // One Gauss-Seidel sweep: local velocity from the latest impulses, exact local solve.
-    for (int i = 0; i < p.contacts; ++i) {
-      Vec3 ri(r[3 * i], r[3 * i + 1], r[3 * i + 2]);
-      double u[3] = {p.q[3 * i], p.q[3 * i + 1], p.q[3 * i + 2]};
-      add_row_block(p, r, i, u);
-      const Vec3 qloc = Vec3(u[0], u[1], u[2]) - Wii[i] * ri;
-      solve_local_coulomb(Wii[i], qloc, p.mu[i], ri);
-      r[3 * i] = ri[0];
-      r[3 * i + 1] = ri[1];
-      r[3 * i + 2] = ri[2];
+  fresh_velocity(p, r, u4);
+  info.error = error_from(p, r, u4, norm_q2);
+  bool fresh = true;
+  while (!(info.error <= tolerance) && info.iterations < max_iterations) {
+    for (int i = 0; i < nc; ++i) {
+      double* ri = &r[3 * i];
+      double* ui = &u4[4 * i];
+      const Vec3 rold(ri[0], ri[1], ri[2]);
+      const Vec3 qloc = Vec3(ui[0], ui[1], ui[2]) - Wii[i] * rold;
+      if (qloc[0] >= 0 && rold[0] == 0 && rold[1] == 0 && rold[2] == 0) continue;  // stays open
+      Vec3 rnew;
+      solve_local_coulomb(Wii[i], qloc, p.mu[i], rnew, slip[i]);
+      const double d0 = rnew[0] - rold[0], d1 = rnew[1] - rold[1], d2 = rnew[2] - rold[2];
+      if (d0 == 0 && d1 == 0 && d2 == 0) continue;
+      ri[0] = rnew[0];
+      ri[1] = rnew[1];
+      ri[2] = rnew[2];
+      for (int b = B.col_ptr[i]; b < B.col_ptr[i + 1]; ++b)
+        add_block_times(&B.values[12 * std::size_t(b)], d0, d1, d2, &u4[4 * std::size_t(B.row_block[b])]);
     }
     ++info.iterations;
-    info.error = frictional_error(p, r);
+    fresh = info.iterations % refresh == 0;
+    if (fresh) fresh_velocity(p, r, u4);
+    info.error = error_from(p, r, u4, norm_q2);
     if (!std::isfinite(info.error))
       throw NumericalError("frictional problem: NaN in the solver at sweep " + std::to_string(info.iterations));
+    if (info.error <= tolerance && !fresh) {  // confirm on an exact u before stopping
+      fresh_velocity(p, r, u4);
+      fresh = true;
+      info.error = error_from(p, r, u4, norm_q2);
+    }
+  }
+  if (!fresh) {
+    fresh_velocity(p, r, u4);
+    info.error = error_from(p, r, u4, norm_q2);
   }
   info.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   info.converged = info.error <= tolerance;

@@ -8,8 +8,14 @@ enum class ContactStatus : int8_t { open = 0, stick = 1, slide = 2 };
 
 // Solves  u = W r + q,  0 <= r_n _|_ u_n >= 0,  |r_t| <= mu r_n,  r_t = -mu r_n u_t/|u_t| if u_t != 0,
 // with W symmetric positive definite (normal component first). Returns the status; r is exact to
-// round-off (open / stick in closed form, slide by a safeguarded Newton iteration on the slip angle).
+// round-off (open / stick in closed form, slide by a bracketed Newton iteration on the slip rate).
+// W need not be symmetric; its symmetric part must be positive definite.
 ContactStatus solve_local_coulomb(const Mat3& W, const Vec3& q, double mu, Vec3& r);
+
+// The same, with the slip rate s (u_t = -s r_t) as a hint in and, when it slides, the solution's
+// out (left unchanged otherwise): a warm start for repeated solves of one contact (NLGS sweeps). The hint only decides
+// where the iteration starts; the result is the same exact solution.
+ContactStatus solve_local_coulomb(const Mat3& W, const Vec3& q, double mu, Vec3& r, double& slip_rate);
 
 // Squared norm of Siconos' natural-map residual of one point (fc3d_compute_error, MODEL.md §6):
 // e = r - P_K(r - (u + mu |u_t| e_n)).
