@@ -1,0 +1,530 @@
+// Narrow phase: separating axis test, reference/incident face clipping, exact closest features.
+//
+// All the work happens in the body frame of A (B's vertices and normals are brought into it);
+// the manifold is mapped to the world at the end. Axis choice follows the separating axis theorem
+// for polyhedra: face normals of both bodies and the cross products of the edge pairs that form a
+// face of the Minkowski difference (Gauss-map arc test, D. Gregorius, "The Separating Axis Test
+// between Convex Polyhedra", GDC 2013). For a penetrating pair the best axis is the exact
+// minimum-penetration direction. For a separated pair it is only a lower bound of the distance:
+// when no feature pair realises it, the true closest features are found by brute force.
+#include "grainbreak/narrow_phase.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <vector>
+
+namespace grainbreak {
+
+namespace {
+
+// Tolerances (fractions of the larger shape size, except the bias: of the smaller one).
+constexpr double kRoundoff = 1e-12;  // a feature pair realises the SAT distance within this
+constexpr double kClipBand = 1e-9;   // vertices this far outside a clip plane count as inside
+constexpr double kAxisBias = 1e-6;   // faces win over edge axes / ties between A and B within this
+constexpr double kParallelSine = 1e-6;  // edges this close to parallel touch along a segment
+
+constexpr double kInfinity = std::numeric_limits<double>::infinity();
+
+// Fixed-capacity array on the stack, with a heap fallback for unusually large shapes.
+template <class T, int N>
+class ScratchArray {
+ public:
+  explicit ScratchArray(int capacity) {
+    if (capacity > N) {
+      heap_.resize(capacity);
+      data_ = heap_.data();
+    }
+  }
+  T& operator[](int i) { return data_[i]; }
+  const T& operator[](int i) const { return data_[i]; }
+  T* data() { return data_; }
+
+ private:
+  T inline_[N];
+  std::vector<T> heap_;
+  T* data_ = inline_;
+};
+
+// One body expressed in the working frame (A's body frame).
+struct BodyView {
+  const ConvexShape* shape;
+  const Vec3* vertices;  // #V, working frame
+  const Vec3* normals;   // #F unit outward face normals, working frame
+  const double* planes;  // #F plane offsets, working frame
+  Mat3 rotation;         // body frame -> working frame (for side-plane normals)
+};
+
+// Feature-id layout: 2 bits of kind, then kind-specific fields.
+enum class ContactKind : uint64_t { FaceOfA = 0, FaceOfB = 1, EdgeEdge = 2, ClosestFeatures = 3 };
+constexpr uint64_t kPlaneLabel = 0x8000;  // clip labels: incident polygon edge k -> k, side plane j -> 0x8000 + j
+
+uint64_t face_feature_id(ContactKind kind, int ref_face, int inc_face, uint32_t label_in, uint32_t label_out) {
+  const uint64_t lo = std::min(label_in, label_out), hi = std::max(label_in, label_out);
+  return (uint64_t(kind) << 62) | (uint64_t(ref_face) << 47) | (uint64_t(inc_face) << 32) | (lo << 16) | hi;
+}
+uint64_t pair_feature_id(ContactKind kind, uint64_t code_a, uint64_t code_b) {
+  return (uint64_t(kind) << 62) | ((code_a & 0x7fffffffu) << 31) | (code_b & 0x7fffffffu);
+}
+// Closest-feature codes: vertex v -> 2v, edge e -> 2e + 1.
+uint64_t vertex_code(int v) { return 2 * uint64_t(v); }
+uint64_t edge_code(int e) { return 2 * uint64_t(e) + 1; }
+
+// Closest points of segments p1-q1 and p2-q2 (C. Ericson, Real-Time Collision Detection, 5.1.9).
+void closest_segment_points(const Vec3& p1, const Vec3& q1, const Vec3& p2, const Vec3& q2, double& s, double& t) {
+  const Vec3 d1 = q1 - p1, d2 = q2 - p2, r = p1 - p2;
+  const double a = d1.squaredNorm(), e = d2.squaredNorm(), f = d2.dot(r);
+  const double c = d1.dot(r), b = d1.dot(d2), denom = a * e - b * b;
+  s = denom > 0 ? std::clamp((b * f - c * e) / denom, 0.0, 1.0) : 0.0;
+  t = (b * s + f) / e;
+  if (t < 0) {
+    t = 0;
+    s = std::clamp(-c / a, 0.0, 1.0);
+  } else if (t > 1) {
+    t = 1;
+    s = std::clamp((b - c) / a, 0.0, 1.0);
+  }
+}
+
+// A vertex of the clipped polygon with the labels of the polygon edges arriving at and leaving it.
+struct ClipVertex {
+  Vec3 p;
+  uint32_t label_in, label_out;
+};
+
+// Candidate manifold point before reduction (working frame).
+struct Candidate {
+  Vec3 point;
+  double gap;
+  uint64_t id;
+};
+
+// Keeps at most 4 of n candidates: the deepest, the farthest from it, then the two that add the
+// most area (ties within `tol` go to the first candidate, so that the choice is stable in time).
+int reduce_to_four(const Candidate* c, int n, const Vec3& normal, double tol, int chosen[4]) {
+  if (n <= 4) {
+    for (int i = 0; i < n; ++i) chosen[i] = i;
+    return n;
+  }
+  auto first_max = [&](auto score, double tie) {
+    double best = -kInfinity;
+    for (int i = 0; i < n; ++i) best = std::max(best, score(i));
+    for (int i = 0; i < n; ++i)
+      if (score(i) >= best - tie) return i;
+    return 0;
+  };
+  const int i1 = first_max([&](int i) { return -c[i].gap; }, tol);
+  const int i2 = first_max([&](int i) { return (c[i].point - c[i1].point).norm(); }, tol);
+  const double area_tol = tol * (c[i2].point - c[i1].point).norm();
+  auto signed_area = [&](const Vec3& u, const Vec3& v, const Vec3& w) { return 0.5 * normal.dot((v - u).cross(w - u)); };
+  const int i3 = first_max([&](int i) { return std::abs(signed_area(c[i1].point, c[i2].point, c[i].point)); }, area_tol);
+  // Triangle i1, i2, i3 made counter-clockwise about the normal; i4 adds the most area outside it.
+  int tri[3] = {i1, i2, i3};
+  if (signed_area(c[i1].point, c[i2].point, c[i3].point) < 0) std::swap(tri[1], tri[2]);
+  auto added_area = [&](int i) {
+    double added = 0;
+    for (int k = 0; k < 3; ++k) added = std::max(added, -signed_area(c[tri[k]].point, c[tri[(k + 1) % 3]].point, c[i].point));
+    return added;
+  };
+  const int i4 = first_max(added_area, area_tol);
+  int count = 0;
+  for (int i = 0; i < n; ++i)
+    if (i == i1 || i == i2 || i == i3 || (i == i4 && added_area(i4) > area_tol)) chosen[count++] = i;
+  return count;
+}
+
+// Result of one manifold construction in the working frame.
+struct LocalManifold {
+  Vec3 normal = Vec3::UnitZ();
+  int count = 0;
+  Candidate points[4];
+  double area = 0;
+  double min_gap = kInfinity;  // over all clipped points (before the alert filter)
+};
+
+// Face contact: clips the incident face of `inc` (the face around `support_vertex` that holds most
+// of inc's deepest vertices, then the most anti-parallel) against the side planes of `ref_face`.
+void face_manifold(const BodyView& ref, int ref_face, const BodyView& inc, int support_vertex, bool ref_is_b,
+                   double alert, double band, LocalManifold& out) {
+  const ConvexShape& rs = *ref.shape;
+  const ConvexShape& is = *inc.shape;
+  const Vec3 n = ref.normals[ref_face];
+  const double d = ref.planes[ref_face];
+
+  // Incident face.
+  const double deepest = n.dot(inc.vertices[support_vertex]);
+  int inc_face = -1, best_count = -1;
+  double best_dot = kInfinity;
+  for (int k = is.vertex_face_offsets[support_vertex]; k < is.vertex_face_offsets[support_vertex + 1]; ++k) {
+    const int g = is.vertex_faces[k];
+    int count = 0;
+    for (int m = is.face_offsets[g]; m < is.face_offsets[g + 1]; ++m)
+      count += n.dot(inc.vertices[is.face_vertices[m]]) <= deepest + band;
+    const double dot = n.dot(inc.normals[g]);
+    if (count > best_count || (count == best_count && dot < best_dot)) {
+      inc_face = g;
+      best_count = count;
+      best_dot = dot;
+    }
+  }
+
+  // Sutherland-Hodgman clipping against the reference side planes, ping-ponging two buffers.
+  const int inc_begin = is.face_offsets[inc_face], inc_count = is.face_offsets[inc_face + 1] - inc_begin;
+  const int ref_begin = rs.face_offsets[ref_face], ref_count = rs.face_offsets[ref_face + 1] - ref_begin;
+  const int capacity = inc_count + ref_count + 1;
+  ScratchArray<ClipVertex, 32> buffer_a(capacity), buffer_b(capacity);
+  ClipVertex* poly = buffer_a.data();
+  ClipVertex* next_poly = buffer_b.data();
+  int count = inc_count;
+  for (int k = 0; k < inc_count; ++k)
+    poly[k] = {inc.vertices[is.face_vertices[inc_begin + k]], uint32_t((k + inc_count - 1) % inc_count), uint32_t(k)};
+  for (int j = 0; j < ref_count && count > 0; ++j) {
+    const Vec3 side = ref.rotation * rs.face_side_normals[ref_begin + j];
+    const Vec3& origin = ref.vertices[rs.face_vertices[ref_begin + j]];
+    const uint32_t plane = uint32_t(kPlaneLabel + j);
+    int out_count = 0;
+    for (int k = 0; k < count; ++k) {
+      ClipVertex& P = poly[k];
+      ClipVertex& Q = poly[(k + 1) % count];
+      const double dP = side.dot(P.p - origin), dQ = side.dot(Q.p - origin);
+      const bool inP = dP >= -band, inQ = dQ >= -band;
+      if (inP) next_poly[out_count++] = P;
+      if (inP && !inQ) {
+        // Leaving: a new vertex where the edge crosses the plane, or P itself when it lies on it.
+        if (dP > 0) {
+          const double t = dP / (dP - dQ);
+          next_poly[out_count++] = {P.p + t * (Q.p - P.p), P.label_out, plane};
+        } else {
+          next_poly[out_count - 1].label_out = plane;
+        }
+      } else if (!inP && inQ) {
+        // Entering: a new vertex, or Q itself (relabelled) when it lies on the plane.
+        if (dQ > 0) {
+          const double t = dP / (dP - dQ);
+          next_poly[out_count++] = {P.p + t * (Q.p - P.p), plane, P.label_out};
+        } else if (k + 1 < count) {
+          Q.label_in = plane;
+        } else {
+          next_poly[0].label_in = plane;  // Q is the first vertex, already copied
+        }
+      }
+    }
+    std::swap(poly, next_poly);
+    count = out_count;
+  }
+
+  // Gaps, midway points, overlap area, alert filter.
+  out.normal = ref_is_b ? Vec3(-n) : n;
+  out.count = 0;
+  out.area = 0;
+  out.min_gap = kInfinity;
+  const ContactKind kind = ref_is_b ? ContactKind::FaceOfB : ContactKind::FaceOfA;
+  ScratchArray<Candidate, 32> candidates(std::max(count, 1));
+  int num_candidates = 0;
+  for (int k = 0; k < count; ++k) {
+    const ClipVertex& v = poly[k];
+    out.area += 0.5 * n.dot(v.p.cross(poly[(k + 1) % count].p));
+    const double gap = n.dot(v.p) - d;
+    out.min_gap = std::min(out.min_gap, gap);
+    if (gap > alert) continue;
+    candidates[num_candidates++] = {v.p - 0.5 * gap * n, gap, face_feature_id(kind, ref_face, inc_face, v.label_in, v.label_out)};
+  }
+  out.area = std::abs(out.area);
+  int chosen[4];
+  const int kept = reduce_to_four(candidates.data(), num_candidates, n, band, chosen);
+  // Distinct ids (two clipped vertices on the same pair of lines can only coincide).
+  for (int k = 0; k < kept; ++k) {
+    const Candidate& c = candidates[chosen[k]];
+    bool duplicate = false;
+    for (int m = 0; m < out.count; ++m) duplicate = duplicate || out.points[m].id == c.id;
+    if (!duplicate) out.points[out.count++] = c;
+  }
+}
+
+// Edge-edge contact along the SAT axis: one point midway between the closest points.
+void edge_manifold(const BodyView& A, int ea, const BodyView& B, int eb, const Vec3& axis, LocalManifold& out,
+                   bool& interior) {
+  const auto& ka = A.shape->edges[ea];
+  const auto& kb = B.shape->edges[eb];
+  const Vec3 &pa0 = A.vertices[ka[0]], &pa1 = A.vertices[ka[1]], &pb0 = B.vertices[kb[0]], &pb1 = B.vertices[kb[1]];
+  double s, t;
+  closest_segment_points(pa0, pa1, pb0, pb1, s, t);
+  const Vec3 pa = pa0 + s * (pa1 - pa0), pb = pb0 + t * (pb1 - pb0);
+  interior = s > 0 && s < 1 && t > 0 && t < 1;
+  out.normal = axis;
+  out.count = 1;
+  out.area = 0;
+  out.points[0] = {0.5 * (pa + pb), axis.dot(pb - pa), pair_feature_id(ContactKind::EdgeEdge, uint64_t(ea), uint64_t(eb))};
+  out.min_gap = out.points[0].gap;
+}
+
+// The closest features of two separated bodies, by brute force over vertex-face and edge-edge pairs.
+struct ClosestFeatures {
+  double distance = kInfinity;
+  int face_body = -1;  // 0: vertex of B on a face of A, 1: vertex of A on a face of B, -1: edge-edge
+  int face = -1, vertex = -1;
+  int edge_a = -1, edge_b = -1;
+  double s = 0, t = 0;  // segment parameters of the edge-edge pair
+};
+
+bool point_over_face(const BodyView& body, int f, const Vec3& p) {
+  const ConvexShape& sh = *body.shape;
+  for (int k = sh.face_offsets[f]; k < sh.face_offsets[f + 1]; ++k)
+    if ((body.rotation * sh.face_side_normals[k]).dot(p - body.vertices[sh.face_vertices[k]]) < 0) return false;
+  return true;
+}
+
+ClosestFeatures closest_features(const BodyView& A, const BodyView& B, double tie) {
+  ClosestFeatures best;
+  const BodyView* bodies[2] = {&A, &B};
+  for (int which = 0; which < 2; ++which) {
+    const BodyView& face_body = *bodies[which];
+    const BodyView& vertex_body = *bodies[1 - which];
+    for (int f = 0; f < face_body.shape->num_faces(); ++f) {
+      for (int v = 0; v < int(vertex_body.shape->vertices.size()); ++v) {
+        const Vec3& p = vertex_body.vertices[v];
+        const double h = face_body.normals[f].dot(p) - face_body.planes[f];
+        if (h < 0 || h >= best.distance || !point_over_face(face_body, f, p)) continue;
+        best.distance = h;
+        best.face_body = which;
+        best.face = f;
+        best.vertex = v;
+      }
+    }
+  }
+  // Edge pairs replace a face only when clearly closer (faces give the fuller manifold).
+  for (int ea = 0; ea < int(A.shape->edges.size()); ++ea) {
+    const Vec3 &pa0 = A.vertices[A.shape->edges[ea][0]], &pa1 = A.vertices[A.shape->edges[ea][1]];
+    for (int eb = 0; eb < int(B.shape->edges.size()); ++eb) {
+      const Vec3 &pb0 = B.vertices[B.shape->edges[eb][0]], &pb1 = B.vertices[B.shape->edges[eb][1]];
+      double s, t;
+      closest_segment_points(pa0, pa1, pb0, pb1, s, t);
+      const double dist = ((pb0 + t * (pb1 - pb0)) - (pa0 + s * (pa1 - pa0))).norm();
+      if (dist >= best.distance - tie) continue;
+      best = ClosestFeatures{};
+      best.distance = dist;
+      best.edge_a = ea;
+      best.edge_b = eb;
+      best.s = s;
+      best.t = t;
+    }
+  }
+  return best;
+}
+
+// Manifold of an edge-edge closest pair of a separated configuration (vertex-vertex, vertex-edge,
+// crossing or parallel edges), along the true closest direction (`fallback_normal` when the
+// distance is too small to give one).
+void closest_edge_manifold(const BodyView& A, const BodyView& B, const ClosestFeatures& cf, double alert,
+                           const Vec3& fallback_normal, double roundoff, LocalManifold& out) {
+  const auto& ka = A.shape->edges[cf.edge_a];
+  const auto& kb = B.shape->edges[cf.edge_b];
+  const Vec3 &pa0 = A.vertices[ka[0]], &pa1 = A.vertices[ka[1]], &pb0 = B.vertices[kb[0]], &pb1 = B.vertices[kb[1]];
+  const Vec3 ua = pa1 - pa0, ub = pb1 - pb0;
+  const Vec3 pa = pa0 + cf.s * ua, pb = pb0 + cf.t * ub;
+  const Vec3 n = cf.distance > roundoff ? Vec3((pb - pa) / cf.distance) : fallback_normal;
+  out.normal = n;
+  out.area = 0;
+  out.count = 0;
+  out.min_gap = cf.distance;
+  // A segment parameter at (or within round-off of) an end names the vertex there.
+  auto code = [](double u, const std::array<int, 2>& ends, int edge) {
+    return u <= kClipBand ? vertex_code(ends[0]) : u >= 1 - kClipBand ? vertex_code(ends[1]) : edge_code(edge);
+  };
+  auto add = [&](double s, double t) {
+    const Vec3 qa = pa0 + s * ua, qb = pb0 + t * ub;
+    const double gap = n.dot(qb - qa);
+    if (gap <= alert)
+      out.points[out.count++] = {0.5 * (qa + qb), gap,
+                                 pair_feature_id(ContactKind::ClosestFeatures, code(s, ka, cf.edge_a), code(t, kb, cf.edge_b))};
+  };
+  // Parallel edges touch along the overlap of their projections: one point at each end of it.
+  const double la = ua.norm(), lb = ub.norm();
+  if (ua.cross(ub).norm() <= kParallelSine * la * lb) {
+    const Vec3 dir = ua / la;
+    const double x0 = dir.dot(pb0 - pa0), x1 = dir.dot(pb1 - pa0);
+    const double lo = std::max(0.0, std::min(x0, x1)), hi = std::min(la, std::max(x0, x1));
+    if (hi - lo > kClipBand * std::max(la, lb)) {
+      for (const double x : {lo, hi}) {
+        const double s = x / la;
+        const double t = std::clamp(ub.dot(pa0 + s * ua - pb0) / (lb * lb), 0.0, 1.0);
+        add(s, t);
+      }
+      if (out.count == 2 && out.points[0].id != out.points[1].id) return;
+      out.count = 0;
+    }
+  }
+  add(cf.s, cf.t);
+}
+
+// Best separating axis over the face normals of one body against the other body's vertices.
+struct FaceAxis {
+  double separation = -kInfinity;
+  int face = -1;
+  int support_vertex = -1;  // deepest vertex of the other body along the face normal
+};
+
+bool best_face_axis(const BodyView& face_body, const BodyView& vertex_body, double alert, FaceAxis& best) {
+  const int nv = int(vertex_body.shape->vertices.size());
+  for (int f = 0; f < face_body.shape->num_faces(); ++f) {
+    const Vec3 n = face_body.normals[f];
+    double lowest = kInfinity;
+    int argmin = 0;
+    for (int v = 0; v < nv; ++v) {
+      const double h = n.dot(vertex_body.vertices[v]);
+      if (h < lowest) {
+        lowest = h;
+        argmin = v;
+      }
+    }
+    const double s = lowest - face_body.planes[f];
+    if (s > alert) return false;
+    if (s > best.separation) best = {s, f, argmin};
+  }
+  return true;
+}
+
+// Best edge-edge axis among the pairs that form a face of the Minkowski difference.
+struct EdgeAxis {
+  double separation = -kInfinity;
+  int edge_a = -1, edge_b = -1;
+  Vec3 axis = Vec3::Zero();
+};
+
+bool best_edge_axis(const BodyView& A, const BodyView& B, double alert, EdgeAxis& best) {
+  const ConvexShape &sa = *A.shape, &sb = *B.shape;
+  for (int ea = 0; ea < int(sa.edges.size()); ++ea) {
+    const Vec3& pa = A.vertices[sa.edges[ea][0]];
+    const Vec3 ua = A.vertices[sa.edges[ea][1]] - pa;
+    const Vec3 &na0 = A.normals[sa.edge_faces[ea][0]], &na1 = A.normals[sa.edge_faces[ea][1]];
+    for (int eb = 0; eb < int(sb.edges.size()); ++eb) {
+      // Gauss-map arcs of edge a (na0, na1) and of edge b negated (-nb0, -nb1) cross.
+      const Vec3 &nb0 = B.normals[sb.edge_faces[eb][0]], &nb1 = B.normals[sb.edge_faces[eb][1]];
+      const double cba = nb0.dot(ua), dba = nb1.dot(ua);
+      if (!(cba * dba < 0)) continue;
+      const Vec3& pb = B.vertices[sb.edges[eb][0]];
+      const Vec3 ub = B.vertices[sb.edges[eb][1]] - pb;
+      const double adc = -na0.dot(ub), bdc = -na1.dot(ub);
+      if (!(adc * bdc < 0 && cba * bdc > 0)) continue;
+      Vec3 axis = ua.cross(ub);
+      const double len = axis.norm();
+      if (len <= kParallelSine * ua.norm() * ub.norm()) continue;
+      axis /= len;
+      if (axis.dot(na0 + na1) < 0) axis = -axis;
+      const double s = axis.dot(pb - pa);
+      if (s > alert) return false;
+      if (s > best.separation) best = {s, ea, eb, axis};
+    }
+  }
+  return true;
+}
+
+// True when a lies before b in lexicographic order of coordinates.
+bool lexicographically_less(const Vec3& a, const Vec3& b) {
+  for (int k = 0; k < 3; ++k)
+    if (a[k] != b[k]) return a[k] < b[k];
+  return false;
+}
+
+}  // namespace
+
+bool collide(const ConvexShape& a, const Pose& pose_a, const ConvexShape& b, const Pose& pose_b, double alert,
+             Manifold& out) {
+  out.count = 0;
+  out.area = 0;
+  const double scale = std::max(a.size, b.size);
+  const double band = kClipBand * scale;
+  const double roundoff = kRoundoff * scale;
+  const double bias = kAxisBias * std::min(a.size, b.size);
+
+  // B in A's body frame.
+  const Mat3 R = pose_a.R.transpose() * pose_b.R;
+  const Vec3 t = pose_a.R.transpose() * (pose_b.x - pose_a.x);
+  const int nvb = int(b.vertices.size()), nfb = b.num_faces();
+  ScratchArray<Vec3, 32> b_vertices(nvb), b_normals(nfb);
+  ScratchArray<double, 32> b_planes(nfb);
+  for (int v = 0; v < nvb; ++v) b_vertices[v] = R * b.vertices[v] + t;
+  for (int f = 0; f < nfb; ++f) {
+    b_normals[f] = R * b.face_normals[f];
+    b_planes[f] = b.face_planes[f] + b_normals[f].dot(t);
+  }
+  const BodyView A{&a, a.vertices.data(), a.face_normals.data(), a.face_planes.data(), Mat3::Identity()};
+  const BodyView B{&b, b_vertices.data(), b_normals.data(), b_planes.data(), R};
+
+  // Separating axis test, leaving at the first axis that separates by more than alert.
+  FaceAxis face_a, face_b;
+  EdgeAxis edge;
+  if (!best_face_axis(A, B, alert, face_a) || !best_face_axis(B, A, alert, face_b) || !best_edge_axis(A, B, alert, edge))
+    return false;
+
+  // Reference face: the better separation; near-ties go to the larger face, then to the body
+  // that comes first in lexicographic order of position (independent of the A/B order).
+  bool ref_is_b;
+  if (face_b.separation > face_a.separation + bias) {
+    ref_is_b = true;
+  } else if (face_a.separation > face_b.separation + bias) {
+    ref_is_b = false;
+  } else {
+    const double area_a = a.face_areas[face_a.face], area_b = b.face_areas[face_b.face];
+    if (std::abs(area_a - area_b) > kClipBand * std::max(area_a, area_b))
+      ref_is_b = area_b > area_a;
+    else
+      ref_is_b = lexicographically_less(pose_b.x, pose_a.x);
+  }
+  const double face_separation = std::max(face_a.separation, face_b.separation);
+  const bool use_edge = edge.edge_a >= 0 && edge.separation > face_separation + bias;
+  const double separation = use_edge ? edge.separation : face_separation;
+
+  LocalManifold local;
+  bool realised;  // does the manifold realise the SAT separation (distance = separation)?
+  if (use_edge) {
+    bool interior;
+    edge_manifold(A, edge.edge_a, B, edge.edge_b, edge.axis, local, interior);
+    realised = interior && local.min_gap <= separation + roundoff;
+  } else {
+    if (ref_is_b)
+      face_manifold(B, face_b.face, A, face_b.support_vertex, true, alert, band, local);
+    else
+      face_manifold(A, face_a.face, B, face_a.support_vertex, false, alert, band, local);
+    realised = local.count > 0 && local.min_gap <= separation + roundoff;
+  }
+
+  if (separation > 0 && !realised) {
+    // Separated, and no feature pair along the SAT axis is that close: the true closest features.
+    const ClosestFeatures cf = closest_features(A, B, roundoff);
+    if (cf.distance > alert) return false;
+    if (cf.distance > roundoff || local.count == 0) {
+      if (cf.face_body == 0)
+        face_manifold(A, cf.face, B, cf.vertex, false, alert, band, local);
+      else if (cf.face_body == 1)
+        face_manifold(B, cf.face, A, cf.vertex, true, alert, band, local);
+      else
+        closest_edge_manifold(A, B, cf, alert, local.normal, roundoff, local);
+    }
+  }
+  if (local.count == 0 && separation <= 0 && !use_edge) {
+    // Penetrating, but clipping lost every point (round-off): the deepest vertex alone.
+    const FaceAxis& fa = ref_is_b ? face_b : face_a;
+    const BodyView& inc = ref_is_b ? A : B;
+    const Vec3 n = ref_is_b ? B.normals[fa.face] : A.normals[fa.face];
+    const Vec3& p = inc.vertices[fa.support_vertex];
+    local.normal = ref_is_b ? Vec3(-n) : n;
+    local.points[0] = {p - 0.5 * separation * n, separation,
+                       pair_feature_id(ContactKind::ClosestFeatures, uint64_t(fa.face), vertex_code(fa.support_vertex))};
+    local.count = 1;
+  }
+  if (local.count == 0) return false;
+
+  // To the world.
+  out.normal = pose_a.R * local.normal;
+  out.count = local.count;
+  out.area = local.area;
+  for (int k = 0; k < local.count; ++k) {
+    out.points[k].point = pose_a.x + pose_a.R * local.points[k].point;
+    out.points[k].gap = local.points[k].gap;
+    out.points[k].feature_id = local.points[k].id;
+  }
+  return true;
+}
+
+}  // namespace grainbreak
