@@ -8,7 +8,7 @@ namespace grainbreak {
 namespace {
 
 inline Vec3 local_velocity(const ContactRow& row, const std::vector<Vec6>& v) {
-  Vec3 u = Vec3::Zero();
+  Vec3 u(row.gap_rate, 0, 0);
   if (row.a_moves) u.noalias() += row.Ja * v[row.a];
   if (row.b_moves) u.noalias() += row.Jb * v[row.b];
   return u;
@@ -38,7 +38,14 @@ double nlgs_error(const std::vector<ContactRow>& rows, const std::vector<Vec6>& 
 NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const NlgsSettings& settings) {
   NlgsResult result;
   if (rows.empty()) return result;
-  result.error = nlgs_error(rows, v);
+  // Warm start: the velocities start from the free ones plus the warm-start impulses' effect.
+  for (const ContactRow& row : rows) {
+    if (row.a_responds) v[row.a].noalias() += row.Ga * row.r;
+    if (row.b_responds) v[row.b].noalias() += row.Gb * row.r;
+  }
+  // At least one sweep (as Siconos' and LMGC90's NLGS): the error is relative to the largest of
+  // |q|, |r|, |u|, so a stale warm start beside a wide-open gap (q_n = g/h) could pass unswept.
+  result.error = INFINITY;
   while (result.error > settings.tolerance && result.iterations < settings.max_iterations) {
     for (ContactRow& row : rows) {
       // Local problem u = W r + q_loc with the other points' impulses frozen.

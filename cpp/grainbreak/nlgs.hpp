@@ -9,7 +9,8 @@ namespace grainbreak {
 using Mat36 = Eigen::Matrix<double, 3, 6>;
 using Mat63 = Eigen::Matrix<double, 6, 3>;
 
-// One point of the step's problem: u = Ja va + Jb vb (local frame n, t1, t2), v += G dr.
+// One point of the step's problem: u = Ja va + Jb vb + gap_rate e_n (local frame n, t1, t2),
+// v += G dr.
 struct ContactRow {
   int a = -1, b = -1;         // bodies (A gets -impulse, B +impulse)
   bool a_moves = false, b_moves = false;        // body velocity may be non-zero
@@ -17,7 +18,8 @@ struct ContactRow {
   Mat36 Ja, Jb;               // local velocity Jacobians
   Mat63 Ga, Gb;               // M^-1 J^T: velocity change per unit local impulse
   Mat3 W;                     // Delassus block of this point
-  Vec3 q = Vec3::Zero();      // free local velocity, plus max(0, gap)/h on the normal
+  double gap_rate = 0;        // max(0, gap)/h: added to u_n (an open gap may close within the step)
+  Vec3 q = Vec3::Zero();      // free local velocity, gap_rate included
   Vec3 r = Vec3::Zero();      // impulse (n, t1, t2), warm-started
   double mu = 0;              // friction (bond: c_t / c_n)
   double shift = 0;           // bond: c_n S h (tension it can carry, as an impulse); 0 for contacts
@@ -36,8 +38,9 @@ struct NlgsResult {
   bool converged = true;
 };
 
-// Sweeps until the error is below tolerance; velocities (6 per body: linear, angular) are updated
-// in place. Rows of fixed-fixed pairs must not be given.
+// Sweeps until the error is below tolerance. `velocities` (6 per body: linear, angular) enter as
+// the free velocities and leave as the end-of-step velocities (warm-start impulses r included).
+// Rows of fixed-fixed pairs must not be given.
 NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& velocities,
                       const NlgsSettings& settings);
 

@@ -103,7 +103,14 @@ void World::impose_velocity(int body, const std::array<bool, 6>& imposed, const 
       throw InputError("impose_velocity: body " + std::to_string(body) + ": imposed values must be finite");
   drives_[body].imposed = imposed;
   drives_[body].imposed_value = value;
-  for (int k = 0; k < 6; ++k) if (!imposed[k]) drives_[body].imposed_value[k] = 0;
+  // The imposed components hold from now on: the current velocity takes them too.
+  for (int k = 0; k < 6; ++k) {
+    if (!imposed[k]) {
+      drives_[body].imposed_value[k] = 0;
+    } else if (!models_[body].fixed) {
+      (k < 3 ? states_[body].velocity[k] : states_[body].angular_velocity[k - 3]) = value[k];
+    }
+  }
 }
 
 void World::apply_force(int body, const Vec3& force, const Vec3& torque) {
@@ -185,8 +192,9 @@ bool World::fill_row(ContactRow& row, int a, int b, const Mat3& C, const Vec3& p
   row.W = row.Ja * row.Ga + row.Jb * row.Gb;
   // A point whose normal no free motion can change carries no impulse.
   if (!(row.W(0, 0) > 1e-300)) return false;
+  row.gap_rate = std::max(0.0, gap) / settings_.dt;
   row.q = row.Ja * velocities_[a] + row.Jb * velocities_[b];
-  row.q[0] += std::max(0.0, gap) / settings_.dt;
+  row.q[0] += row.gap_rate;
   return true;
 }
 
@@ -394,7 +402,7 @@ const StepStats& World::step() {
     // (A point at its limit while the others still hold it has u = 0 and keeps its bond: a face
     // breaks at its total strength, however many points it is split into.)
     if (bp.intact && row.status != ContactStatus::stick) {
-      Vec3 u = Vec3::Zero();
+      Vec3 u(row.gap_rate, 0, 0);
       if (row.a_moves) u += row.Ja * velocities_[row.a];
       if (row.b_moves) u += row.Jb * velocities_[row.b];
       const double moving = row.status == ContactStatus::open ? u[0] : std::hypot(u[1], u[2]);
