@@ -34,6 +34,8 @@ def test_tension_breaks_within_one_increment_of_cn_times_area(cells):
     cn = 2e4
     world, lower, upper, interface = scenes.bonded_blocks(SIZE, cohesion_n=cn, cells=cells, tolerance=1e-10,
                                                           max_iterations=20000)
+    # Each tetrahedron is pulled at its own centroid: locking rotations keeps the test pure tension.
+    lock_rotations(world, upper)
     b = world.bonds()
     at_interface = np.isin(b["bond"], interface)
     assert b["area"][at_interface].sum() == pytest.approx(AREA, rel=1e-12)
@@ -54,7 +56,7 @@ def test_tension_breaks_within_one_increment_of_cn_times_area(cells):
 def test_shear_breaks_at_ct_area_plus_bond_friction_times_normal_load(normal_load):
     cn, ct = 2e4, 1e4
     world, lower, upper, interface = scenes.bonded_blocks(SIZE, cohesion_n=cn, cohesion_t=ct, cells=1,
-                                                          tolerance=1e-10, max_iterations=20000, friction=0.2)
+                                                          tolerance=1e-10, max_iterations=100_000, friction=0.2)
     lock_rotations(world, upper)
     N = normal_load * cn * AREA
     strength = ct * AREA + (ct / cn) * N
@@ -65,27 +67,39 @@ def test_shear_breaks_at_ct_area_plus_bond_friction_times_normal_load(normal_loa
 
 
 def test_broken_bonds_never_heal_and_pair_becomes_frictional_contact():
-    cn, mu = 2e4, 0.4
-    world, lower, upper, interface = scenes.bonded_blocks(SIZE, cohesion_n=cn, cells=1, tolerance=1e-10,
-                                                          max_iterations=20000, friction=mu)
-    lock_rotations(world, upper)
-    for k in interface:
-        world.break_bond(k)
-    # Pressed back with N and sheared with T < mu N: sticks; with T > mu N: slides at (T - mu N)/m.
-    m = world.masses[upper].sum()
-    N = 50.0
-    for body in upper:
-        world.apply_force(body, np.array([0.5 * mu * N, 0, -N]) / len(upper))
-    world.step(200)
+    # A cube of 6 tetrahedra bonded to a fixed plate (one triangle each for the two bottom tets).
+    cn, mu, N = 2e4, 0.4, 50.0
+    world = grainbreak.World(1e-3, gravity=(0, 0, 0), friction=mu, tolerance=1e-10, max_iterations=100_000)
+    plate = world.add_box((0, 0, -0.05), (0.5, 0.5, 0.05), fixed=True)
+    cube = [world.add_polyhedron(t, 2000.0) for t in scenes.cube_tetrahedra((0, 0, 0), SIZE)]
+    for i in cube:
+        for j in cube:
+            if i < j:
+                scenes._bond_if_shared(world, i, j, 100 * cn, None)
+    interface = [k for k in (scenes._bond_if_shared(world, plate, t, cn, None) for t in cube) if k is not None]
+    assert len(interface) == 2
+    lock_rotations(world, cube)
+    # Pulled off: the interface breaks, the cube leaves, then it is pushed back against the plate.
+    for body in cube:
+        world.apply_force(body, (0, 0, 2 * cn * AREA / len(cube)))
+    world.step(3)
+    assert not world.bonds()["intact"][np.isin(world.bonds()["bond"], interface)].any()
+    m = world.masses[cube].sum()
+    for body in cube:
+        world.apply_force(body, np.array([0.5 * mu * N, 0, -N]) / len(cube))
+    world.step(400)
+    # Back in contact, pressed with N and sheared with T = mu N / 2: it sticks (no cohesion left:
+    # the bond would have held any shear below c_t A = 200 N, friction holds only mu N = 20 N).
     c = world.contacts()
-    pair = np.isin(c["body_a"], lower) & np.isin(c["body_b"], upper)
-    assert pair.sum() > 0  # the pair is back in detection
-    assert np.abs(world.velocities[upper, 0]).max() < 1e-9
-    for body in upper:
-        world.apply_force(body, np.array([2 * mu * N, 0, -N]) / len(upper))
+    assert np.any((c["body_a"] == plate) & np.isin(c["body_b"], cube))
+    assert np.abs(world.velocities[cube, 0]).max() < 1e-9
+    assert not world.bonds()["intact"][np.isin(world.bonds()["bond"], interface)].any()
+    # Sheared with T = 2 mu N: it slides at (T - mu N) / m.
+    for body in cube:
+        world.apply_force(body, np.array([2 * mu * N, 0, -N]) / len(cube))
+    v0 = world.velocities[cube[0], 0]
     world.step(100)
-    a = (2 * mu * N - mu * N) / m
-    assert world.velocities[upper[0], 0] == pytest.approx(a * 100 * world.dt, rel=1e-6)
+    assert world.velocities[cube[0], 0] - v0 == pytest.approx((2 * mu * N - mu * N) / m * 100 * world.dt, rel=1e-6)
     assert not world.bonds()["intact"][np.isin(world.bonds()["bond"], interface)].any()
 
 

@@ -53,7 +53,7 @@ def test_incline_at_the_friction_angle_drifts_only_by_the_solver_residual():
 
 def test_incline_slides_with_coulomb_acceleration_to_round_off():
     mu, angle, g = 0.3, math.radians(30), 9.81
-    w, block = scenes.incline(angle, mu, dt=1e-3, tolerance=1e-13, max_iterations=100_000, g=g)
+    w, block = scenes.incline(angle, mu, dt=1e-3, tolerance=1e-12, max_iterations=100_000, g=g)
     x0 = w.positions[block].copy()
     w.step(500)
     t = w.time

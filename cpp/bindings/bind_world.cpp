@@ -281,6 +281,7 @@ void bind_world(py::module_& m) {
             std::vector<int> bond, a, b;
             std::vector<double> area;
             std::vector<bool> intact;
+            std::vector<int8_t> status;
             std::vector<Vec3> point, impulse, normal;
             for (size_t k = 0; k < w.bonds().size(); ++k) {
               const Bond& bd = w.bonds()[k];
@@ -295,6 +296,7 @@ void bind_world(py::module_& m) {
                 normal.push_back(Ra * bd.normal_a);
                 area.push_back(p.area);
                 intact.push_back(p.intact);
+                status.push_back(int8_t(p.status));
                 impulse.push_back(p.impulse);
               }
             }
@@ -316,10 +318,11 @@ void bind_world(py::module_& m) {
             d["area"] = py::array_t<double>(n, area.data());
             d["intact"] = ok;
             d["impulse"] = I;
+            d["status"] = py::array_t<int8_t>(n, status.data());
             return d;
           },
           "Bond points: bond, body_a, body_b, point (world), normal (A to B), area S (m^2), intact, "
-          "impulse (world, N s, on B) of the last step.")
+          "impulse (world, N s, on B) and status (0 open, 1 stick, 2 slide) of the last step.")
       .def("break_bond", &World::break_bond, py::arg("bond"),
            "Breaks every point of a bond by hand (irreversible).")
       .def_property_readonly("num_bonds", [](const World& w) { return int(w.bonds().size()); })

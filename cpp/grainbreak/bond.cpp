@@ -19,19 +19,22 @@ std::vector<Vec3> face_polygon(const ConvexShape& s, const Pose& pose, int f) {
 }
 
 // Clips polygon `subject` by the half-spaces inside the edges of convex polygon `clip` (both in
-// the plane with unit normal n, `clip` counter-clockwise about n).
-std::vector<Vec3> clip_polygon(std::vector<Vec3> subject, const std::vector<Vec3>& clip, const Vec3& n) {
+// the plane with unit normal n, `clip` counter-clockwise about n). Points within `tolerance` of an
+// edge line count as on it, so coincident edges add no spurious crossing points.
+std::vector<Vec3> clip_polygon(std::vector<Vec3> subject, const std::vector<Vec3>& clip, const Vec3& n,
+                               double tolerance) {
   const size_t m = clip.size();
   for (size_t e = 0; e < m && !subject.empty(); ++e) {
     const Vec3& p0 = clip[e];
-    const Vec3 inward = n.cross(clip[(e + 1) % m] - p0);
+    const Vec3 inward = n.cross(clip[(e + 1) % m] - p0).normalized();
     std::vector<Vec3> out;
     for (size_t k = 0; k < subject.size(); ++k) {
       const Vec3& s0 = subject[k];
       const Vec3& s1 = subject[(k + 1) % subject.size()];
       const double d0 = inward.dot(s0 - p0), d1 = inward.dot(s1 - p0);
-      if (d0 >= 0) out.push_back(s0);
-      if ((d0 >= 0) != (d1 >= 0)) out.push_back(s0 + (d0 / (d0 - d1)) * (s1 - s0));
+      if (d0 >= -tolerance) out.push_back(s0);
+      if ((d0 < -tolerance && d1 > tolerance) || (d0 > tolerance && d1 < -tolerance))
+        out.push_back(s0 + (d0 / (d0 - d1)) * (s1 - s0));
     }
     subject.swap(out);
   }
@@ -62,7 +65,7 @@ bool shared_face(const ConvexShape& a, const Pose& pa, const ConvexShape& b, con
       if (!coplanar) continue;
       // Overlap: B's face (reversed to run CCW about na) clipped by A's face.
       std::vector<Vec3> subject(poly_b.rbegin(), poly_b.rend());
-      std::vector<Vec3> overlap = clip_polygon(subject, face_polygon(a, pa, fa), na);
+      std::vector<Vec3> overlap = clip_polygon(subject, face_polygon(a, pa, fa), na, tolerance);
       // Drop points closer than the tolerance to their predecessor (clipping at shared vertices).
       std::vector<Vec3> clean;
       for (const Vec3& p : overlap)

@@ -8,7 +8,7 @@ namespace grainbreak {
 namespace {
 
 inline Vec3 local_velocity(const ContactRow& row, const std::vector<Vec6>& v) {
-  Vec3 u(row.gap_rate, 0, 0);
+  Vec3 u = row.bias;
   if (row.a_moves) u.noalias() += row.Ja * v[row.a];
   if (row.b_moves) u.noalias() += row.Jb * v[row.b];
   return u;
@@ -16,22 +16,22 @@ inline Vec3 local_velocity(const ContactRow& row, const std::vector<Vec6>& v) {
 
 }  // namespace
 
-double nlgs_error(const std::vector<ContactRow>& rows, const std::vector<Vec6>& v) {
+double nlgs_error(const std::vector<ContactRow>& rows, const std::vector<Vec6>& v, double* scale_out) {
   double sum = 0, qq = 0, rr = 0, uu = 0;
   for (const ContactRow& row : rows) {
     const Vec3 u = local_velocity(row, v);
-    Vec3 r = row.r, q = row.q;
-    if (row.shift != 0) {
-      // Bond point: shifted impulse r~ = r + s e_n, and q~ = q - s W e_n keeps u = W r~ + q~.
-      r[0] += row.shift;
-      q -= row.shift * row.W.col(0);
-    }
-    sum += local_error_squared(r, u, row.mu);
-    qq += q.squaredNorm();
-    rr += r.squaredNorm();
+    // Bond point: the residual is taken on the shifted impulse r~ = r + s e_n (MODEL.md §6); the
+    // scale uses the physical r and q, since a strong bond's s would otherwise dominate it and
+    // hide the residual of every other point.
+    Vec3 shifted = row.r;
+    shifted[0] += row.shift;
+    sum += local_error_squared(shifted, u, row.mu);
+    qq += row.q.squaredNorm();
+    rr += row.r.squaredNorm();
     uu += u.squaredNorm();
   }
   const double scale = std::sqrt(std::max({qq, rr, uu}));
+  if (scale_out) *scale_out = scale;
   return scale > 0 ? std::sqrt(sum) / scale : std::sqrt(sum);
 }
 
@@ -65,7 +65,7 @@ NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const
       if (row.b_responds) v[row.b].noalias() += row.Gb * dr;
     }
     ++result.iterations;
-    result.error = nlgs_error(rows, v);
+    result.error = nlgs_error(rows, v, &result.scale);
     if (!std::isfinite(result.error)) break;
   }
   result.converged = result.error <= settings.tolerance;

@@ -9,8 +9,7 @@ namespace grainbreak {
 using Mat36 = Eigen::Matrix<double, 3, 6>;
 using Mat63 = Eigen::Matrix<double, 6, 3>;
 
-// One point of the step's problem: u = Ja va + Jb vb + gap_rate e_n (local frame n, t1, t2),
-// v += G dr.
+// One point of the step's problem: u = Ja va + Jb vb + bias (local frame n, t1, t2), v += G dr.
 struct ContactRow {
   int a = -1, b = -1;         // bodies (A gets -impulse, B +impulse)
   bool a_moves = false, b_moves = false;        // body velocity may be non-zero
@@ -18,8 +17,9 @@ struct ContactRow {
   Mat36 Ja, Jb;               // local velocity Jacobians
   Mat63 Ga, Gb;               // M^-1 J^T: velocity change per unit local impulse
   Mat3 W;                     // Delassus block of this point
-  double gap_rate = 0;        // max(0, gap)/h: added to u_n (an open gap may close within the step)
-  Vec3 q = Vec3::Zero();      // free local velocity, gap_rate included
+  // (max(0, gap)/h, 0, 0): an open gap may close within the step.
+  Vec3 bias = Vec3::Zero();
+  Vec3 q = Vec3::Zero();      // free local velocity, bias included
   Vec3 r = Vec3::Zero();      // impulse (n, t1, t2), warm-started
   double mu = 0;              // friction (bond: c_t / c_n)
   double shift = 0;           // bond: c_n S h (tension it can carry, as an impulse); 0 for contacts
@@ -35,6 +35,7 @@ struct NlgsSettings {
 struct NlgsResult {
   int iterations = 0;
   double error = 0;
+  double scale = 0;  // the error's normalisation max(|q|, |r|, |u|) at exit
   bool converged = true;
 };
 
@@ -44,7 +45,8 @@ struct NlgsResult {
 NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& velocities,
                       const NlgsSettings& settings);
 
-// MODEL.md §6 error of the current impulses and velocities (shifted variables on bond points).
-double nlgs_error(const std::vector<ContactRow>& rows, const std::vector<Vec6>& velocities);
+// MODEL.md §6 error of the current impulses and velocities (shifted variables on bond points);
+// `scale` receives the normalisation max(|q|, |r|, |u|).
+double nlgs_error(const std::vector<ContactRow>& rows, const std::vector<Vec6>& velocities, double* scale = nullptr);
 
 }  // namespace grainbreak

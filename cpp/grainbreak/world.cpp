@@ -192,9 +192,8 @@ bool World::fill_row(ContactRow& row, int a, int b, const Mat3& C, const Vec3& p
   row.W = row.Ja * row.Ga + row.Jb * row.Gb;
   // A point whose normal no free motion can change carries no impulse.
   if (!(row.W(0, 0) > 1e-300)) return false;
-  row.gap_rate = std::max(0.0, gap) / settings_.dt;
-  row.q = row.Ja * velocities_[a] + row.Jb * velocities_[b];
-  row.q[0] += row.gap_rate;
+  row.bias = Vec3(std::max(0.0, gap) / settings_.dt, 0, 0);
+  row.q = row.Ja * velocities_[a] + row.Jb * velocities_[b] + row.bias;
   return true;
 }
 
@@ -384,10 +383,12 @@ const StepStats& World::step() {
   const size_t nb = bond_rows_.size();
   stats_.bond_points = int(nb);
   stats_.broken_points = 0;
-  // Velocity scale of the step: motion below tolerance x this is solver residual, not separation.
-  double q_scale = 0;
-  for (const ContactRow& row : rows_) q_scale = std::max(q_scale, row.q.cwiseAbs().maxCoeff());
-  const double eta = settings_.solver.tolerance * q_scale;
+  // What counts as motion at a bond point: ten times the solver's velocity resolution. The error
+  // bounds sqrt(sum |e|^2) by tolerance x scale (scale = max(|q|, |r|, |u|)), so a point that holds
+  // may keep a residual velocity up to tolerance x scale. NLGS saturates points one after another
+  // and leaves self-equilibrated impulses in hyperstatic bonds: a point may sit at its limit while
+  // the bodies are held there. Only actual separation or slip breaks it.
+  const double eta = 10.0 * settings_.solver.tolerance * res.scale;
   for (size_t k = 0; k < nb; ++k) {
     const ContactRow& row = rows_[k];
     Bond& bond = bonds_[bond_rows_[k].first];
@@ -402,7 +403,7 @@ const StepStats& World::step() {
     // (A point at its limit while the others still hold it has u = 0 and keeps its bond: a face
     // breaks at its total strength, however many points it is split into.)
     if (bp.intact && row.status != ContactStatus::stick) {
-      Vec3 u(row.gap_rate, 0, 0);
+      Vec3 u = row.bias;
       if (row.a_moves) u += row.Ja * velocities_[row.a];
       if (row.b_moves) u += row.Jb * velocities_[row.b];
       const double moving = row.status == ContactStatus::open ? u[0] : std::hypot(u[1], u[2]);
