@@ -172,9 +172,9 @@ ConvexShape make_convex_shape(const HullMesh& mesh) {
   }
   const int nf = shape.num_faces();
   const int nc = int(shape.vertices.size());
-  // Feature ids of the narrow phase pack face and polygon-edge indices into 15 bits.
-  if (nf >= (1 << 15) || int(shape.face_vertices.size()) >= (1 << 15))
-    throw InputError("convex shape: more than 32767 faces or face corners");
+  // Feature ids of the narrow phase pack vertex, edge and face indices into 30 bits.
+  if (int(shape.face_vertices.size()) >= (1 << 29))
+    throw InputError("convex shape: too many faces");
 
   // Feature edges: each directed polygon edge i -> j meets its reverse in the neighbouring face.
   DirectedEdgeMap edge_face;
@@ -198,6 +198,18 @@ ConvexShape make_convex_shape(const HullMesh& mesh) {
         shape.edge_faces.push_back({f, across->second});
       }
     }
+  }
+  // Polygon edge -> feature edge.
+  DirectedEdgeMap edge_index;
+  for (size_t e = 0; e < shape.edges.size(); ++e) {
+    edge_index[edge_key(shape.edges[e][0], shape.edges[e][1], nc)] = int(e);
+    edge_index[edge_key(shape.edges[e][1], shape.edges[e][0], nc)] = int(e);
+  }
+  for (int f = 0; f < nf; ++f) {
+    const int begin = shape.face_offsets[f], count = shape.face_offsets[f + 1] - begin;
+    for (int k = 0; k < count; ++k)
+      shape.face_edges.push_back(
+          edge_index.at(edge_key(shape.face_vertices[begin + k], shape.face_vertices[begin + (k + 1) % count], nc)));
   }
 
   // Faces around each vertex.

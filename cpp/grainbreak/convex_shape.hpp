@@ -47,6 +47,7 @@ struct ConvexShape {
   // Aligned with face_vertices: unit inward normal of the side plane through the polygon edge
   // that starts at that vertex (the plane holds the edge and the face normal).
   std::vector<Vec3> face_side_normals;
+  std::vector<int> face_edges;         // aligned with face_vertices: feature edge starting there
   std::vector<int> vertex_face_offsets;  // #V+1: faces around vertex v are
   std::vector<int> vertex_faces;         //   vertex_faces[vertex_face_offsets[v] .. [v+1])
   double size = 0;                     // bounding-box diagonal: the length scale of tolerances

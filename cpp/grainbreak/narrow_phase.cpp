@@ -55,20 +55,30 @@ struct BodyView {
   Mat3 rotation;         // body frame -> working frame (for side-plane normals)
 };
 
-// Feature-id layout: 2 bits of kind, then kind-specific fields.
-enum class ContactKind : uint64_t { FaceOfA = 0, FaceOfB = 1, EdgeEdge = 2, ClosestFeatures = 3 };
-constexpr uint64_t kPlaneLabel = 0x8000;  // clip labels: incident polygon edge k -> k, side plane j -> 0x8000 + j
+// Feature ids: the pair (feature of A, feature of B) that produced a point, as
+// code_a << 32 | code_b with vertex v -> 3v, edge e -> 3e + 1, face f -> 3f + 2. The same
+// features give the same id whichever body holds the reference face and whichever path found it.
+uint64_t vertex_code(int v) { return 3 * uint64_t(v); }
+uint64_t edge_code(int e) { return 3 * uint64_t(e) + 1; }
+uint64_t face_code(int f) { return 3 * uint64_t(f) + 2; }
+uint64_t pair_feature_id(uint64_t code_a, uint64_t code_b) { return (code_a << 32) | code_b; }
 
-uint64_t face_feature_id(ContactKind kind, int ref_face, int inc_face, uint32_t label_in, uint32_t label_out) {
-  const uint64_t lo = std::min(label_in, label_out), hi = std::max(label_in, label_out);
-  return (uint64_t(kind) << 62) | (uint64_t(ref_face) << 47) | (uint64_t(inc_face) << 32) | (lo << 16) | hi;
+// Feature of a face polygon at a point of its plane, from the polygon edge lines it lies on
+// (within `band`): none -> the face, one -> that edge, two consecutive -> their common corner.
+uint64_t polygon_feature_code(const ConvexShape& s, int face, const Vec3* side_normals, const Vec3* corners,
+                              const Vec3& p, double band) {
+  const int begin = s.face_offsets[face], count = s.face_offsets[face + 1] - begin;
+  int first = -1, second = -1;
+  for (int k = 0; k < count && second < 0; ++k) {
+    if (std::abs(side_normals[k].dot(p - corners[s.face_vertices[begin + k]])) > band) continue;
+    (first < 0 ? first : second) = k;
+  }
+  if (first < 0) return face_code(face);
+  if (second < 0) return edge_code(s.face_edges[begin + first]);
+  if (second == first + 1) return vertex_code(s.face_vertices[begin + second]);
+  if (first == 0 && second == count - 1) return vertex_code(s.face_vertices[begin]);
+  return edge_code(s.face_edges[begin + first]);
 }
-uint64_t pair_feature_id(ContactKind kind, uint64_t code_a, uint64_t code_b) {
-  return (uint64_t(kind) << 62) | ((code_a & 0x7fffffffu) << 31) | (code_b & 0x7fffffffu);
-}
-// Closest-feature codes: vertex v -> 2v, edge e -> 2e + 1.
-uint64_t vertex_code(int v) { return 2 * uint64_t(v); }
-uint64_t edge_code(int e) { return 2 * uint64_t(e) + 1; }
 
 // Closest points of segments p1-q1 and p2-q2 (C. Ericson, Real-Time Collision Detection, 5.1.9).
 void closest_segment_points(const Vec3& p1, const Vec3& q1, const Vec3& p2, const Vec3& q2, double& s, double& t) {
@@ -85,12 +95,6 @@ void closest_segment_points(const Vec3& p1, const Vec3& q1, const Vec3& p2, cons
     s = std::clamp((b - c) / a, 0.0, 1.0);
   }
 }
-
-// A vertex of the clipped polygon with the labels of the polygon edges arriving at and leaving it.
-struct ClipVertex {
-  Vec3 p;
-  uint32_t label_in, label_out;
-};
 
 // Candidate manifold point before reduction (working frame).
 struct Candidate {
@@ -168,46 +172,33 @@ void face_manifold(const BodyView& ref, int ref_face, const BodyView& inc, int s
     }
   }
 
-  // Sutherland-Hodgman clipping against the reference side planes, ping-ponging two buffers.
+  // Side-plane normals of both faces in the working frame.
   const int inc_begin = is.face_offsets[inc_face], inc_count = is.face_offsets[inc_face + 1] - inc_begin;
   const int ref_begin = rs.face_offsets[ref_face], ref_count = rs.face_offsets[ref_face + 1] - ref_begin;
+  ScratchArray<Vec3, 16> ref_sides(ref_count), inc_sides(inc_count);
+  for (int j = 0; j < ref_count; ++j) ref_sides[j] = ref.rotation * rs.face_side_normals[ref_begin + j];
+  for (int k = 0; k < inc_count; ++k) inc_sides[k] = inc.rotation * is.face_side_normals[inc_begin + k];
+
+  // Sutherland-Hodgman clipping of the incident polygon by the reference side planes (a vertex
+  // within `band` outside a plane is kept as it is), ping-ponging two buffers.
   const int capacity = inc_count + ref_count + 1;
-  ScratchArray<ClipVertex, 32> buffer_a(capacity), buffer_b(capacity);
-  ClipVertex* poly = buffer_a.data();
-  ClipVertex* next_poly = buffer_b.data();
+  ScratchArray<Vec3, 32> buffer_a(capacity), buffer_b(capacity);
+  Vec3* poly = buffer_a.data();
+  Vec3* next_poly = buffer_b.data();
   int count = inc_count;
-  for (int k = 0; k < inc_count; ++k)
-    poly[k] = {inc.vertices[is.face_vertices[inc_begin + k]], uint32_t((k + inc_count - 1) % inc_count), uint32_t(k)};
+  for (int k = 0; k < inc_count; ++k) poly[k] = inc.vertices[is.face_vertices[inc_begin + k]];
   for (int j = 0; j < ref_count && count > 0; ++j) {
-    const Vec3 side = ref.rotation * rs.face_side_normals[ref_begin + j];
+    const Vec3& side = ref_sides[j];
     const Vec3& origin = ref.vertices[rs.face_vertices[ref_begin + j]];
-    const uint32_t plane = uint32_t(kPlaneLabel + j);
     int out_count = 0;
     for (int k = 0; k < count; ++k) {
-      ClipVertex& P = poly[k];
-      ClipVertex& Q = poly[(k + 1) % count];
-      const double dP = side.dot(P.p - origin), dQ = side.dot(Q.p - origin);
+      const Vec3& P = poly[k];
+      const Vec3& Q = poly[(k + 1) % count];
+      const double dP = side.dot(P - origin), dQ = side.dot(Q - origin);
       const bool inP = dP >= -band, inQ = dQ >= -band;
       if (inP) next_poly[out_count++] = P;
-      if (inP && !inQ) {
-        // Leaving: a new vertex where the edge crosses the plane, or P itself when it lies on it.
-        if (dP > 0) {
-          const double t = dP / (dP - dQ);
-          next_poly[out_count++] = {P.p + t * (Q.p - P.p), P.label_out, plane};
-        } else {
-          next_poly[out_count - 1].label_out = plane;
-        }
-      } else if (!inP && inQ) {
-        // Entering: a new vertex, or Q itself (relabelled) when it lies on the plane.
-        if (dQ > 0) {
-          const double t = dP / (dP - dQ);
-          next_poly[out_count++] = {P.p + t * (Q.p - P.p), plane, P.label_out};
-        } else if (k + 1 < count) {
-          Q.label_in = plane;
-        } else {
-          next_poly[0].label_in = plane;  // Q is the first vertex, already copied
-        }
-      }
+      // A crossing strictly between P and Q adds the point where the edge meets the plane.
+      if ((inP && !inQ && dP > 0) || (!inP && inQ && dQ > 0)) next_poly[out_count++] = P + dP / (dP - dQ) * (Q - P);
     }
     std::swap(poly, next_poly);
     count = out_count;
@@ -218,27 +209,32 @@ void face_manifold(const BodyView& ref, int ref_face, const BodyView& inc, int s
   out.count = 0;
   out.area = 0;
   out.min_gap = kInfinity;
-  const ContactKind kind = ref_is_b ? ContactKind::FaceOfB : ContactKind::FaceOfA;
+  // Feature pair of a clipped vertex, named by the lowest-dimensional features of both faces it
+  // lies on, so that a point has one id whichever face is the reference.
+  auto feature_id = [&](const Vec3& p) {
+    const uint64_t ref_code = polygon_feature_code(rs, ref_face, ref_sides.data(), ref.vertices, p, band);
+    const uint64_t inc_code = polygon_feature_code(is, inc_face, inc_sides.data(), inc.vertices, p, band);
+    return ref_is_b ? pair_feature_id(inc_code, ref_code) : pair_feature_id(ref_code, inc_code);
+  };
   ScratchArray<Candidate, 32> candidates(std::max(count, 1));
   int num_candidates = 0;
   for (int k = 0; k < count; ++k) {
-    const ClipVertex& v = poly[k];
-    out.area += 0.5 * n.dot(v.p.cross(poly[(k + 1) % count].p));
-    const double gap = n.dot(v.p) - d;
+    const Vec3& p = poly[k];
+    out.area += 0.5 * n.dot(p.cross(poly[(k + 1) % count]));
+    const double gap = n.dot(p) - d;
     out.min_gap = std::min(out.min_gap, gap);
     if (gap > alert) continue;
-    candidates[num_candidates++] = {v.p - 0.5 * gap * n, gap, face_feature_id(kind, ref_face, inc_face, v.label_in, v.label_out)};
+    // Distinct ids: clipped vertices on the same features coincide within band.
+    const uint64_t id = feature_id(p);
+    bool duplicate = false;
+    for (int m = 0; m < num_candidates; ++m) duplicate = duplicate || candidates[m].id == id;
+    if (!duplicate) candidates[num_candidates++] = {p - 0.5 * gap * n, gap, id};
   }
-  out.area = std::abs(out.area);
+  // An overlap area only for a face-face contact (at least 3 points within alert).
+  out.area = num_candidates >= 3 ? std::abs(out.area) : 0.0;
   int chosen[4];
   const int kept = reduce_to_four(candidates.data(), num_candidates, n, band, chosen);
-  // Distinct ids (two clipped vertices on the same pair of lines can only coincide).
-  for (int k = 0; k < kept; ++k) {
-    const Candidate& c = candidates[chosen[k]];
-    bool duplicate = false;
-    for (int m = 0; m < out.count; ++m) duplicate = duplicate || out.points[m].id == c.id;
-    if (!duplicate) out.points[out.count++] = c;
-  }
+  for (int k = 0; k < kept; ++k) out.points[out.count++] = candidates[chosen[k]];
 }
 
 // Edge-edge contact along the SAT axis: one point midway between the closest points.
@@ -254,7 +250,7 @@ void edge_manifold(const BodyView& A, int ea, const BodyView& B, int eb, const V
   out.normal = axis;
   out.count = 1;
   out.area = 0;
-  out.points[0] = {0.5 * (pa + pb), axis.dot(pb - pa), pair_feature_id(ContactKind::EdgeEdge, uint64_t(ea), uint64_t(eb))};
+  out.points[0] = {0.5 * (pa + pb), axis.dot(pb - pa), pair_feature_id(edge_code(ea), edge_code(eb))};
   out.min_gap = out.points[0].gap;
 }
 
@@ -309,6 +305,26 @@ ClosestFeatures closest_features(const BodyView& A, const BodyView& B, double ti
       best.t = t;
     }
   }
+  // Among equally close edge pairs, parallel ones touch along a segment: prefer them.
+  if (best.edge_a >= 0) {
+    for (int ea = 0; ea < int(A.shape->edges.size()); ++ea) {
+      const Vec3 &pa0 = A.vertices[A.shape->edges[ea][0]], &pa1 = A.vertices[A.shape->edges[ea][1]];
+      for (int eb = 0; eb < int(B.shape->edges.size()); ++eb) {
+        const Vec3 &pb0 = B.vertices[B.shape->edges[eb][0]], &pb1 = B.vertices[B.shape->edges[eb][1]];
+        const Vec3 ua = pa1 - pa0, ub = pb1 - pb0;
+        if (ua.cross(ub).norm() > kParallelSine * ua.norm() * ub.norm()) continue;
+        double s, t;
+        closest_segment_points(pa0, pa1, pb0, pb1, s, t);
+        const double dist = ((pb0 + t * ub) - (pa0 + s * ua)).norm();
+        if (dist > best.distance + tie) continue;
+        best.edge_a = ea;
+        best.edge_b = eb;
+        best.s = s;
+        best.t = t;
+        return best;
+      }
+    }
+  }
   return best;
 }
 
@@ -336,7 +352,7 @@ void closest_edge_manifold(const BodyView& A, const BodyView& B, const ClosestFe
     const double gap = n.dot(qb - qa);
     if (gap <= alert)
       out.points[out.count++] = {0.5 * (qa + qb), gap,
-                                 pair_feature_id(ContactKind::ClosestFeatures, code(s, ka, cf.edge_a), code(t, kb, cf.edge_b))};
+                                 pair_feature_id(code(s, ka, cf.edge_a), code(t, kb, cf.edge_b))};
   };
   // Parallel edges touch along the overlap of their projections: one point at each end of it.
   const double la = ua.norm(), lb = ub.norm();
@@ -457,37 +473,63 @@ bool collide(const ConvexShape& a, const Pose& pose_a, const ConvexShape& b, con
   if (!best_face_axis(A, B, alert, face_a) || !best_face_axis(B, A, alert, face_b) || !best_edge_axis(A, B, alert, edge))
     return false;
 
-  // Reference face: the better separation; near-ties go to the larger face, then to the body
-  // that comes first in lexicographic order of position (independent of the A/B order).
-  bool ref_is_b;
+  // Preferred reference face: the better separation; near-ties go to the larger face, then to
+  // the body that comes first in lexicographic order of position (independent of the A/B order).
+  bool prefer_b;
   if (face_b.separation > face_a.separation + bias) {
-    ref_is_b = true;
+    prefer_b = true;
   } else if (face_a.separation > face_b.separation + bias) {
-    ref_is_b = false;
+    prefer_b = false;
   } else {
     const double area_a = a.face_areas[face_a.face], area_b = b.face_areas[face_b.face];
     if (std::abs(area_a - area_b) > kClipBand * std::max(area_a, area_b))
-      ref_is_b = area_b > area_a;
+      prefer_b = area_b > area_a;
     else
-      ref_is_b = lexicographically_less(pose_b.x, pose_a.x);
+      prefer_b = lexicographically_less(pose_b.x, pose_a.x);
   }
-  const double face_separation = std::max(face_a.separation, face_b.separation);
-  const bool use_edge = edge.edge_a >= 0 && edge.separation > face_separation + bias;
-  const double separation = use_edge ? edge.separation : face_separation;
 
-  LocalManifold local;
-  bool realised;  // does the manifold realise the SAT separation (distance = separation)?
-  if (use_edge) {
-    bool interior;
-    edge_manifold(A, edge.edge_a, B, edge.edge_b, edge.axis, local, interior);
-    realised = interior && local.min_gap <= separation + roundoff;
-  } else {
-    if (ref_is_b)
-      face_manifold(B, face_b.face, A, face_b.support_vertex, true, alert, band, local);
-    else
-      face_manifold(A, face_a.face, B, face_a.support_vertex, false, alert, band, local);
-    realised = local.count > 0 && local.min_gap <= separation + roundoff;
+  // Candidate axes, in order of preference: the preferred face, the other face, the edge pair;
+  // an axis within `bias` of the best separation is taken when its manifold realises that
+  // separation (the deepest feature of the other body lies over the reference face, or the
+  // closest points are inside both edges). Otherwise the axis of the best separation is used.
+  enum Axis { FaceA, FaceB, Edge };
+  const Axis order[3] = {prefer_b ? FaceB : FaceA, prefer_b ? FaceA : FaceB, Edge};
+  auto separation_of = [&](Axis axis) {
+    return axis == FaceA ? face_a.separation : axis == FaceB ? face_b.separation : edge.separation;
+  };
+  double best_separation = std::max(face_a.separation, face_b.separation);
+  Axis best_axis = face_b.separation > face_a.separation ? FaceB : FaceA;
+  if (edge.edge_a >= 0 && edge.separation > best_separation) {
+    best_separation = edge.separation;
+    best_axis = Edge;
   }
+  LocalManifold local;
+  auto build = [&](Axis axis) {
+    // Returns whether the manifold realises the axis' separation.
+    if (axis == Edge) {
+      bool interior;
+      edge_manifold(A, edge.edge_a, B, edge.edge_b, edge.axis, local, interior);
+      return interior && local.min_gap <= edge.separation + roundoff;
+    }
+    const FaceAxis& fa = axis == FaceB ? face_b : face_a;
+    if (axis == FaceB)
+      face_manifold(B, fa.face, A, fa.support_vertex, true, alert, band, local);
+    else
+      face_manifold(A, fa.face, B, fa.support_vertex, false, alert, band, local);
+    return local.count > 0 && local.min_gap <= fa.separation + roundoff;
+  };
+  bool realised = false;
+  Axis used = best_axis;
+  for (const Axis axis : order) {
+    if ((axis == Edge && edge.edge_a < 0) || separation_of(axis) < best_separation - bias) continue;
+    used = axis;
+    if ((realised = build(axis))) break;
+  }
+  if (!realised && used != best_axis) {
+    used = best_axis;
+    build(best_axis);
+  }
+  const double separation = separation_of(used);
 
   if (separation > 0 && !realised) {
     // Separated, and no feature pair along the SAT axis is that close: the true closest features.
@@ -502,15 +544,17 @@ bool collide(const ConvexShape& a, const Pose& pose_a, const ConvexShape& b, con
         closest_edge_manifold(A, B, cf, alert, local.normal, roundoff, local);
     }
   }
-  if (local.count == 0 && separation <= 0 && !use_edge) {
+  if (local.count == 0 && separation <= 0 && used != Edge) {
     // Penetrating, but clipping lost every point (round-off): the deepest vertex alone.
+    const bool ref_is_b = used == FaceB;
     const FaceAxis& fa = ref_is_b ? face_b : face_a;
     const BodyView& inc = ref_is_b ? A : B;
     const Vec3 n = ref_is_b ? B.normals[fa.face] : A.normals[fa.face];
     const Vec3& p = inc.vertices[fa.support_vertex];
     local.normal = ref_is_b ? Vec3(-n) : n;
     local.points[0] = {p - 0.5 * separation * n, separation,
-                       pair_feature_id(ContactKind::ClosestFeatures, uint64_t(fa.face), vertex_code(fa.support_vertex))};
+                       ref_is_b ? pair_feature_id(vertex_code(fa.support_vertex), face_code(fa.face))
+                                : pair_feature_id(face_code(fa.face), vertex_code(fa.support_vertex))};
     local.count = 1;
   }
   if (local.count == 0) return false;

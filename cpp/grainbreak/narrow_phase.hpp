@@ -17,7 +17,9 @@ struct Manifold {
   Vec3 normal = Vec3::UnitZ();  // unit, from body A to body B
   int count = 0;                // 0..4 points
   std::array<ManifoldPoint, 4> points;
-  double area = 0;              // overlap area of a face-face manifold, 0 otherwise
+  // Face-face manifold (at least 3 points within alert): area of the clipped overlap polygon
+  // projected on the reference face (shared equally by the points); 0 otherwise.
+  double area = 0;
 };
 
 // Fills `out` and returns true when the shapes are closer than `alert` (or overlap).
