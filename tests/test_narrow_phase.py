@@ -325,14 +325,17 @@ def minimum_penetration_depth(WA, WB):
     return np.min((WA @ U.T).max(0) - (WB @ U.T).min(0))
 
 
-def random_pair(rng):
-    """Random hulls of 4-14 points and random poses, then B moved along the exact (CGAL) closest
-    direction so that the distance is delta (delta < 0: overlapping by about -delta)."""
+def random_hulls_and_orientations(rng):
+    va = rng.normal(size=(rng.integers(4, 15), 3)) * rng.uniform(0.5, 1.5, size=3)
+    vb = rng.normal(size=(rng.integers(4, 15), 3)) * rng.uniform(0.5, 1.5, size=3)
+    return va, vb, random_quat(rng), random_quat(rng), rng.normal(size=3)
+
+
+def random_pair_along_closest_direction(rng):
+    """Random hulls of 4-14 points and poses, B moved along the exact (CGAL) closest direction to
+    distance delta (delta < 0: overlapping by about -delta). Mostly vertex-vertex closest pairs."""
     while True:
-        va = rng.normal(size=(rng.integers(4, 15), 3)) * rng.uniform(0.5, 1.5, size=3)
-        vb = rng.normal(size=(rng.integers(4, 15), 3)) * rng.uniform(0.5, 1.5, size=3)
-        qa, qb = random_quat(rng), random_quat(rng)
-        xa = rng.normal(size=3)
+        va, vb, qa, qb, xa = random_hulls_and_orientations(rng)
         u = rng.normal(size=3)
         xb = xa + 4 * u / np.linalg.norm(u)
         D, pa, pb = _core.reference_distance(world(va, xa, qa), world(vb, xb, qb))
@@ -340,6 +343,29 @@ def random_pair(rng):
             break
     delta = rng.uniform(-0.05, 0.07)
     xb = xb - (D - delta) * (pb - pa) / D
+    return va, xa, qa, vb, xb, qb
+
+
+def random_pair_approaching(rng):
+    """Random hulls and poses, B brought along a random direction until it touches A (bisection
+    on the CGAL distance), then backed off by delta (delta < 0: pushed in). Mostly vertex-face and
+    edge-edge first contacts."""
+    while True:
+        va, vb, qa, qb, xa = random_hulls_and_orientations(rng)
+        WA = world(va, xa, qa)
+        u = rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        centre = xa + 0.2 * rng.normal(size=3)
+        if _core.reference_distance(WA, world(vb, centre, qb))[0] == 0:
+            break
+    inside, outside = 0.0, 5.0
+    for _ in range(30):
+        mid = 0.5 * (inside + outside)
+        if _core.reference_distance(WA, world(vb, centre - mid * u, qb))[0] > 0:
+            outside = mid
+        else:
+            inside = mid
+    xb = centre - (outside + rng.uniform(-0.05, 0.07)) * u
     return va, xa, qa, vb, xb, qb
 
 
@@ -362,8 +388,9 @@ def test_fuzz_against_cgal():
     rng = np.random.default_rng(20240611)
     alert = 0.05
     counts = {"beyond_alert": 0, "separated": 0, "overlapping": 0, "midway_outside_intersection": 0}
-    for trial in range(300):
-        va, xa, qa, vb, xb, qb = random_pair(rng)
+    for trial in range(400):
+        generate = random_pair_approaching if trial % 2 else random_pair_along_closest_direction
+        va, xa, qa, vb, xb, qb = generate(rng)
         WA, WB = world(va, xa, qa), world(vb, xb, qb)
         size = max(np.ptp(WA, axis=0).max(), np.ptp(WB, axis=0).max())
         tol = 1e-9 * size

@@ -254,76 +254,123 @@ void edge_manifold(const BodyView& A, int ea, const BodyView& B, int eb, const V
   out.min_gap = out.points[0].gap;
 }
 
-// The closest features of two separated bodies, by brute force over vertex-face and edge-edge pairs.
+// The closest features of two separated bodies, by exhaustive search over vertex-face and
+// edge-edge pairs (vertex-vertex and vertex-edge pairs are edge pairs with clamped parameters),
+// pruned by the running best distance: the closest vertex pair gives the first bound, and an
+// edge pair is skipped when its bounding spheres are already farther apart.
 struct ClosestFeatures {
   double distance = kInfinity;
-  int face_body = -1;  // 0: vertex of B on a face of A, 1: vertex of A on a face of B, -1: edge-edge
+  int face_body = -1;  // 0: vertex of B over a face of A, 1: vertex of A over a face of B, -1: edges
   int face = -1, vertex = -1;
   int edge_a = -1, edge_b = -1;
-  double s = 0, t = 0;  // segment parameters of the edge-edge pair
+  double s = 0, t = 0;  // segment parameters of the edge pair
+  bool parallel = false;
 };
 
-bool point_over_face(const BodyView& body, int f, const Vec3& p) {
-  const ConvexShape& sh = *body.shape;
+// Is p (in the face's own frame) over the polygon of face f?
+bool point_over_face(const ConvexShape& sh, int f, const Vec3& p) {
   for (int k = sh.face_offsets[f]; k < sh.face_offsets[f + 1]; ++k)
-    if ((body.rotation * sh.face_side_normals[k]).dot(p - body.vertices[sh.face_vertices[k]]) < 0) return false;
+    if (sh.face_side_normals[k].dot(p - sh.vertices[sh.face_vertices[k]]) < 0) return false;
   return true;
 }
 
-ClosestFeatures closest_features(const BodyView& A, const BodyView& B, double tie) {
+// An edge of `s` that ends at vertex v, with the segment parameter of v on it.
+void edge_at_vertex(const ConvexShape& s, int v, int& edge, double& param) {
+  for (int e = 0; e < int(s.edges.size()); ++e) {
+    if (s.edges[e][0] == v || s.edges[e][1] == v) {
+      edge = e;
+      param = s.edges[e][0] == v ? 0.0 : 1.0;
+      return;
+    }
+  }
+}
+
+// B's frame maps to the working frame by x -> R x + t.
+ClosestFeatures closest_features(const BodyView& A, const BodyView& B, const Mat3& R, const Vec3& t, double tie) {
+  const ConvexShape &sa = *A.shape, &sb = *B.shape;
+  const int nva = int(sa.vertices.size()), nvb = int(sb.vertices.size());
+  const int nea = int(sa.edges.size()), neb = int(sb.edges.size());
   ClosestFeatures best;
-  const BodyView* bodies[2] = {&A, &B};
-  for (int which = 0; which < 2; ++which) {
-    const BodyView& face_body = *bodies[which];
-    const BodyView& vertex_body = *bodies[1 - which];
-    for (int f = 0; f < face_body.shape->num_faces(); ++f) {
-      for (int v = 0; v < int(vertex_body.shape->vertices.size()); ++v) {
-        const Vec3& p = vertex_body.vertices[v];
-        const double h = face_body.normals[f].dot(p) - face_body.planes[f];
-        if (h < 0 || h >= best.distance || !point_over_face(face_body, f, p)) continue;
-        best.distance = h;
-        best.face_body = which;
-        best.face = f;
-        best.vertex = v;
+
+  // Bound: the closest pair of vertices.
+  int va_best = 0, vb_best = 0;
+  double best2 = kInfinity;
+  for (int i = 0; i < nva; ++i) {
+    for (int j = 0; j < nvb; ++j) {
+      const double d2 = (B.vertices[j] - A.vertices[i]).squaredNorm();
+      if (d2 < best2) {
+        best2 = d2;
+        va_best = i;
+        vb_best = j;
       }
     }
   }
-  // Edge pairs replace a face only when clearly closer (faces give the fuller manifold).
-  for (int ea = 0; ea < int(A.shape->edges.size()); ++ea) {
-    const Vec3 &pa0 = A.vertices[A.shape->edges[ea][0]], &pa1 = A.vertices[A.shape->edges[ea][1]];
-    for (int eb = 0; eb < int(B.shape->edges.size()); ++eb) {
-      const Vec3 &pb0 = B.vertices[B.shape->edges[eb][0]], &pb1 = B.vertices[B.shape->edges[eb][1]];
-      double s, t;
-      closest_segment_points(pa0, pa1, pb0, pb1, s, t);
-      const double dist = ((pb0 + t * (pb1 - pb0)) - (pa0 + s * (pa1 - pa0))).norm();
-      if (dist >= best.distance - tie) continue;
+  best.distance = std::sqrt(best2);
+
+  // Vertex over a face: preferred on ties, since a face gives the fuller manifold.
+  auto try_face = [&](int which, int f, int v, double h, bool over) {
+    const bool face_best = best.face_body >= 0;
+    if (h < 0 || !(h < best.distance - tie || (!face_best && h <= best.distance + tie)) || !over) return;
+    best.distance = std::min(best.distance, h);
+    best.face_body = which;
+    best.face = f;
+    best.vertex = v;
+  };
+  for (int f = 0; f < sa.num_faces(); ++f)
+    for (int v = 0; v < nvb; ++v) {
+      const double h = A.normals[f].dot(B.vertices[v]) - A.planes[f];
+      if (h >= 0 && h <= best.distance + tie) try_face(0, f, v, h, point_over_face(sa, f, B.vertices[v]));
+    }
+  const Mat3 Rt = R.transpose();
+  for (int v = 0; v < nva; ++v) {
+    const Vec3 p = Rt * (A.vertices[v] - t);  // A's vertex in B's frame
+    for (int f = 0; f < sb.num_faces(); ++f) {
+      const double h = sb.face_normals[f].dot(p) - sb.face_planes[f];
+      if (h >= 0 && h <= best.distance + tie) try_face(1, f, v, h, point_over_face(sb, f, p));
+    }
+  }
+
+  // Edge pairs: a clearly closer pair wins; among equally close ones, parallel pairs (which touch
+  // along a segment) win over the others, faces over both.
+  ScratchArray<Vec3, 32> mid_b(neb);
+  ScratchArray<double, 32> half_b(neb);
+  for (int eb = 0; eb < neb; ++eb) {
+    const Vec3 &p0 = B.vertices[sb.edges[eb][0]], &p1 = B.vertices[sb.edges[eb][1]];
+    mid_b[eb] = 0.5 * (p0 + p1);
+    half_b[eb] = 0.5 * (p1 - p0).norm();
+  }
+  bool found_edge = false;
+  for (int ea = 0; ea < nea; ++ea) {
+    const Vec3 &pa0 = A.vertices[sa.edges[ea][0]], &pa1 = A.vertices[sa.edges[ea][1]];
+    const Vec3 ua = pa1 - pa0, mid_a = 0.5 * (pa0 + pa1);
+    const double half_a = 0.5 * ua.norm();
+    for (int eb = 0; eb < neb; ++eb) {
+      const double reach = best.distance + tie + half_a + half_b[eb];
+      if ((mid_b[eb] - mid_a).squaredNorm() > reach * reach) continue;
+      const Vec3 &pb0 = B.vertices[sb.edges[eb][0]], &pb1 = B.vertices[sb.edges[eb][1]];
+      const Vec3 ub = pb1 - pb0;
+      double s, u;
+      closest_segment_points(pa0, pa1, pb0, pb1, s, u);
+      const double dist = ((pb0 + u * ub) - (pa0 + s * ua)).norm();
+      const bool parallel = ua.cross(ub).norm() <= kParallelSine * ua.norm() * ub.norm();
+      const bool closer = dist < best.distance - tie;
+      const bool better_tie = dist <= best.distance + tie && parallel && best.face_body < 0 && !best.parallel;
+      if (!closer && !better_tie) continue;
+      const double distance = closer ? dist : std::min(dist, best.distance);
       best = ClosestFeatures{};
-      best.distance = dist;
+      best.distance = distance;
       best.edge_a = ea;
       best.edge_b = eb;
       best.s = s;
-      best.t = t;
+      best.t = u;
+      best.parallel = parallel;
+      found_edge = true;
     }
   }
-  // Among equally close edge pairs, parallel ones touch along a segment: prefer them.
-  if (best.edge_a >= 0) {
-    for (int ea = 0; ea < int(A.shape->edges.size()); ++ea) {
-      const Vec3 &pa0 = A.vertices[A.shape->edges[ea][0]], &pa1 = A.vertices[A.shape->edges[ea][1]];
-      for (int eb = 0; eb < int(B.shape->edges.size()); ++eb) {
-        const Vec3 &pb0 = B.vertices[B.shape->edges[eb][0]], &pb1 = B.vertices[B.shape->edges[eb][1]];
-        const Vec3 ua = pa1 - pa0, ub = pb1 - pb0;
-        if (ua.cross(ub).norm() > kParallelSine * ua.norm() * ub.norm()) continue;
-        double s, t;
-        closest_segment_points(pa0, pa1, pb0, pb1, s, t);
-        const double dist = ((pb0 + t * ub) - (pa0 + s * ua)).norm();
-        if (dist > best.distance + tie) continue;
-        best.edge_a = ea;
-        best.edge_b = eb;
-        best.s = s;
-        best.t = t;
-        return best;
-      }
-    }
+  // The vertex pair is still the best: name it by an edge at each vertex.
+  if (best.face_body < 0 && !found_edge) {
+    edge_at_vertex(sa, va_best, best.edge_a, best.s);
+    edge_at_vertex(sb, vb_best, best.edge_b, best.t);
   }
   return best;
 }
@@ -338,7 +385,8 @@ void closest_edge_manifold(const BodyView& A, const BodyView& B, const ClosestFe
   const Vec3 &pa0 = A.vertices[ka[0]], &pa1 = A.vertices[ka[1]], &pb0 = B.vertices[kb[0]], &pb1 = B.vertices[kb[1]];
   const Vec3 ua = pa1 - pa0, ub = pb1 - pb0;
   const Vec3 pa = pa0 + cf.s * ua, pb = pb0 + cf.t * ub;
-  const Vec3 n = cf.distance > roundoff ? Vec3((pb - pa) / cf.distance) : fallback_normal;
+  const double length = (pb - pa).norm();
+  const Vec3 n = length > roundoff ? Vec3((pb - pa) / length) : fallback_normal;
   out.normal = n;
   out.area = 0;
   out.count = 0;
@@ -407,31 +455,62 @@ struct EdgeAxis {
   Vec3 axis = Vec3::Zero();
 };
 
+// Gauss-map test of one edge of A (vector ua, face normals na0, na1) against the n edges of B
+// given as coordinate arrays u{x,y,z}, n0{x,y,z}, n1{x,y,z} (each of length n, in that order in
+// `soa`): crossing[k] = 1 when the arc of edge a and the negated arc of edge k cross.
+void gauss_arcs_cross(const double* __restrict soa, int n, const Vec3& ua, const Vec3& na0, const Vec3& na1,
+                      int64_t* __restrict crossing) {
+  const double *ux = soa, *uy = ux + n, *uz = uy + n, *n0x = uz + n, *n0y = n0x + n, *n0z = n0y + n;
+  const double *n1x = n0z + n, *n1y = n1x + n, *n1z = n1y + n;
+  const double ax = ua.x(), ay = ua.y(), az = ua.z();
+  const double p0x = na0.x(), p0y = na0.y(), p0z = na0.z(), p1x = na1.x(), p1y = na1.y(), p1z = na1.z();
+  for (int k = 0; k < n; ++k) {
+    const double cba = n0x[k] * ax + n0y[k] * ay + n0z[k] * az;
+    const double dba = n1x[k] * ax + n1y[k] * ay + n1z[k] * az;
+    const double adc = -(p0x * ux[k] + p0y * uy[k] + p0z * uz[k]);
+    const double bdc = -(p1x * ux[k] + p1y * uy[k] + p1z * uz[k]);
+    crossing[k] = int64_t(cba * dba < 0) & int64_t(adc * bdc < 0) & int64_t(cba * bdc > 0);
+  }
+}
+
 bool best_edge_axis(const BodyView& A, const BodyView& B, double alert, EdgeAxis& best) {
   const ConvexShape &sa = *A.shape, &sb = *B.shape;
-  for (int ea = 0; ea < int(sa.edges.size()); ++ea) {
+  const int nea = int(sa.edges.size()), neb = int(sb.edges.size());
+  // B's edge vectors and adjacent face normals as separate coordinate arrays (structure of
+  // arrays), so that the Gauss-map test of one edge of A against all edges of B vectorises.
+  ScratchArray<double, 64 * 9> soa(9 * neb);
+  double *ux = soa.data(), *uy = ux + neb, *uz = uy + neb;
+  double *n0x = uz + neb, *n0y = n0x + neb, *n0z = n0y + neb;
+  double *n1x = n0z + neb, *n1y = n1x + neb, *n1z = n1y + neb;
+  for (int eb = 0; eb < neb; ++eb) {
+    const Vec3 u = B.vertices[sb.edges[eb][1]] - B.vertices[sb.edges[eb][0]];
+    const Vec3 &n0 = B.normals[sb.edge_faces[eb][0]], &n1 = B.normals[sb.edge_faces[eb][1]];
+    ux[eb] = u.x(), uy[eb] = u.y(), uz[eb] = u.z();
+    n0x[eb] = n0.x(), n0y[eb] = n0.y(), n0z[eb] = n0.z();
+    n1x[eb] = n1.x(), n1y[eb] = n1.y(), n1z[eb] = n1.z();
+  }
+  ScratchArray<int64_t, 64> crossing(neb);
+  for (int ea = 0; ea < nea; ++ea) {
     const Vec3& pa = A.vertices[sa.edges[ea][0]];
     const Vec3 ua = A.vertices[sa.edges[ea][1]] - pa;
     const Vec3 &na0 = A.normals[sa.edge_faces[ea][0]], &na1 = A.normals[sa.edge_faces[ea][1]];
-    for (int eb = 0; eb < int(sb.edges.size()); ++eb) {
-      // Gauss-map arcs of edge a (na0, na1) and of edge b negated (-nb0, -nb1) cross.
-      const Vec3 &nb0 = B.normals[sb.edge_faces[eb][0]], &nb1 = B.normals[sb.edge_faces[eb][1]];
-      const double cba = nb0.dot(ua), dba = nb1.dot(ua);
-      if (!(cba * dba < 0)) continue;
-      const Vec3& pb = B.vertices[sb.edges[eb][0]];
-      const Vec3 ub = B.vertices[sb.edges[eb][1]] - pb;
-      const double adc = -na0.dot(ub), bdc = -na1.dot(ub);
-      if (!(adc * bdc < 0 && cba * bdc > 0)) continue;
+    gauss_arcs_cross(soa.data(), neb, ua, na0, na1, crossing.data());
+    const double ua2 = ua.squaredNorm();
+    const Vec3 outward = na0 + na1;
+    for (int eb = 0; eb < neb; ++eb) {
+      if (!crossing[eb]) continue;
+      // Separation along the unit axis, oriented from A outward; normalised only at the end.
+      const Vec3 ub(ux[eb], uy[eb], uz[eb]);
       Vec3 axis = ua.cross(ub);
-      const double len = axis.norm();
-      if (len <= kParallelSine * ua.norm() * ub.norm()) continue;
-      axis /= len;
-      if (axis.dot(na0 + na1) < 0) axis = -axis;
-      const double s = axis.dot(pb - pa);
+      const double len2 = axis.squaredNorm();
+      if (len2 <= kParallelSine * kParallelSine * ua2 * ub.squaredNorm()) continue;
+      if (axis.dot(outward) < 0) axis = -axis;
+      const double s = axis.dot(B.vertices[sb.edges[eb][0]] - pa) / std::sqrt(len2);
       if (s > alert) return false;
       if (s > best.separation) best = {s, ea, eb, axis};
     }
   }
+  if (best.edge_a >= 0) best.axis.normalize();
   return true;
 }
 
@@ -456,6 +535,9 @@ bool collide(const ConvexShape& a, const Pose& pose_a, const ConvexShape& b, con
   // B in A's body frame.
   const Mat3 R = pose_a.R.transpose() * pose_b.R;
   const Vec3 t = pose_a.R.transpose() * (pose_b.x - pose_a.x);
+  // Bounding spheres about the frame origins farther apart than alert.
+  const double reach = a.bounding_radius + b.bounding_radius + alert;
+  if (t.squaredNorm() > reach * reach) return false;
   const int nvb = int(b.vertices.size()), nfb = b.num_faces();
   ScratchArray<Vec3, 32> b_vertices(nvb), b_normals(nfb);
   ScratchArray<double, 32> b_planes(nfb);
@@ -533,7 +615,7 @@ bool collide(const ConvexShape& a, const Pose& pose_a, const ConvexShape& b, con
 
   if (separation > 0 && !realised) {
     // Separated, and no feature pair along the SAT axis is that close: the true closest features.
-    const ClosestFeatures cf = closest_features(A, B, roundoff);
+    const ClosestFeatures cf = closest_features(A, B, R, t, roundoff);
     if (cf.distance > alert) return false;
     if (cf.distance > roundoff || local.count == 0) {
       if (cf.face_body == 0)
