@@ -490,6 +490,8 @@ bool best_edge_axis(const BodyView& A, const BodyView& B, double alert, EdgeAxis
     n1x[eb] = n1.x(), n1y[eb] = n1.y(), n1z[eb] = n1.z();
   }
   ScratchArray<int64_t, 64> crossing(neb);
+  const double alert_key = alert * std::abs(alert);
+  double best_key = 0, best_len2 = 1, best_h = 0;
   for (int ea = 0; ea < nea; ++ea) {
     const Vec3& pa = A.vertices[sa.edges[ea][0]];
     const Vec3 ua = A.vertices[sa.edges[ea][1]] - pa;
@@ -499,18 +501,29 @@ bool best_edge_axis(const BodyView& A, const BodyView& B, double alert, EdgeAxis
     const Vec3 outward = na0 + na1;
     for (int eb = 0; eb < neb; ++eb) {
       if (!crossing[eb]) continue;
-      // Separation along the unit axis, oriented from A outward; normalised only at the end.
+      // Separation s = h / |axis| along the axis oriented from A outward, compared through
+      // the monotone key s|s| = h|h| / |axis|^2 cross-multiplied: no square root or division.
       const Vec3 ub(ux[eb], uy[eb], uz[eb]);
       Vec3 axis = ua.cross(ub);
       const double len2 = axis.squaredNorm();
       if (len2 <= kParallelSine * kParallelSine * ua2 * ub.squaredNorm()) continue;
       if (axis.dot(outward) < 0) axis = -axis;
-      const double s = axis.dot(B.vertices[sb.edges[eb][0]] - pa) / std::sqrt(len2);
-      if (s > alert) return false;
-      if (s > best.separation) best = {s, ea, eb, axis};
+      const double h = axis.dot(B.vertices[sb.edges[eb][0]] - pa);
+      const double key = h * std::abs(h);
+      if (key > alert_key * len2) return false;
+      if (best.edge_a < 0 || key * best_len2 > best_key * len2) {
+        best = {0, ea, eb, axis};
+        best_key = key;
+        best_len2 = len2;
+        best_h = h;
+      }
     }
   }
-  if (best.edge_a >= 0) best.axis.normalize();
+  if (best.edge_a >= 0) {
+    const double len = std::sqrt(best_len2);
+    best.separation = best_h / len;
+    best.axis /= len;
+  }
   return true;
 }
 
