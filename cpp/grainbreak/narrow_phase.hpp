@@ -23,6 +23,18 @@ struct Manifold {
 };
 
 // Fills `out` and returns true when the shapes are closer than `alert` (or overlap).
+// - Overlapping: the normal is a minimum-penetration direction (SAT over face normals and the edge
+//   pairs that form faces of the Minkowski difference); faces are preferred over edge axes, and
+//   one body's face over the other's, when within 1e-6 of the smaller shape size and the face's
+//   clipped manifold contains the deepest point. The smallest gap is then minus the depth.
+// - Separated: the smallest gap is the exact distance and the normal the exact closest direction
+//   (from the SAT axis when a feature pair realises it, else from the closest features).
+// - Points: face contacts clip the incident face against the reference face's side planes and
+//   keep at most 4 (deepest, farthest from it, then the two adding most area); edge-edge,
+//   vertex-edge and vertex-vertex give 1 point, parallel edges 2. No point has gap > alert.
+// - feature_id = code(feature of A) << 32 | code(feature of B), with vertex v -> 3v, edge e ->
+//   3e + 1, face f -> 3f + 2 (indices into the ConvexShape arrays): the same for a point whichever
+//   body holds the reference face. No heap allocation for shapes with up to ~30 edges per body.
 bool collide(const ConvexShape& a, const Pose& pose_a, const ConvexShape& b, const Pose& pose_b,
              double alert, Manifold& out);
 
