@@ -2,5 +2,8 @@
 from . import _core
 from .grains import (half_plane_layouts, hull_vertices, oedometer_grains, polyhedron_points, random_polyhedra,
                      random_polyhedron)
+from .meshing import (MeshingError, TetMesh, boundary_faces, gmsh_session, interior_faces, mesh_mass_properties,
+                      mesh_polyhedra, mesh_polyhedron, orient_tets, read_tet_mesh, tet_centroids, tet_inertias,
+                      tet_volumes, validate_tet_mesh, write_tet_mesh)
 
 __version__ = "0.1.0"
