@@ -265,7 +265,7 @@ def test_validation_errors_name_the_culprit():
     points, tets = two_tets()
     validate_tet_mesh(points, tets)
     with pytest.raises(ValueError, match=r"mine: tet 1 is inverted"):
-        validate_tet_mesh(points, tets[:, [0, 2, 1, 3]] * [1, 1, 1, 1] if False else np.r_[tets[:1], tets[1:, [1, 0, 2, 3]]], "mine")
+        validate_tet_mesh(points, np.r_[tets[:1], tets[1:, [1, 0, 2, 3]]], "mine")
     with pytest.raises(ValueError, match=r"tet 0 has zero volume"):
         validate_tet_mesh(np.r_[points, [[0.5, 0.5, 0]]], np.r_[[[0, 1, 2, 5]], tets])
     with pytest.raises(ValueError, match=r"tet 1 repeats a vertex"):
