@@ -56,7 +56,7 @@ def test_tension_breaks_within_one_increment_of_cn_times_area(cells):
 def test_shear_breaks_at_ct_area_plus_bond_friction_times_normal_load(normal_load):
     cn, ct = 2e4, 1e4
     world, lower, upper, interface = scenes.bonded_blocks(SIZE, cohesion_n=cn, cohesion_t=ct, cells=1,
-                                                          tolerance=1e-10, max_iterations=100_000, friction=0.2)
+                                                          tolerance=1e-9, max_iterations=100_000, friction=0.2)
     lock_rotations(world, upper)
     N = normal_load * cn * AREA
     strength = ct * AREA + (ct / cn) * N

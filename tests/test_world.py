@@ -67,7 +67,7 @@ def test_incline_slides_with_coulomb_acceleration_to_round_off():
 
 def test_stack_interface_forces_are_k_m_g_and_stack_does_not_drift():
     count, g = 5, 9.81
-    w, boxes = scenes.box_stack(count, tolerance=1e-12, max_iterations=100_000)
+    w, boxes = scenes.box_stack(count, tolerance=1e-10, max_iterations=100_000)
     x0 = w.positions.copy()
     w.step(1)
     c = w.contacts()

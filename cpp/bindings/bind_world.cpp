@@ -3,6 +3,8 @@
 #include <pybind11/numpy.h>
 #include <pybind11/stl.h>
 
+#include <cstdio>
+
 #include "bindings.hpp"
 #include "grainbreak/world.hpp"
 
@@ -148,11 +150,11 @@ void bind_world(py::module_& m) {
               }
             }
             if (unconverged > 0) {
-              const std::string msg = std::to_string(unconverged) + " of " + std::to_string(n) +
-                                      " steps did not converge (first: step " + std::to_string(first) +
-                                      ", worst error " + std::to_string(worst) + " > tolerance " +
-                                      std::to_string(w.settings().solver.tolerance) + ")";
-              if (PyErr_WarnEx(convergence_warning.ptr(), msg.c_str(), 1) < 0) throw py::error_already_set();
+              char msg[256];
+              std::snprintf(msg, sizeof msg,
+                            "%d of %d steps did not converge (first: step %ld, worst error %.3g > tolerance %.3g)",
+                            unconverged, n, first, worst, w.settings().solver.tolerance);
+              if (PyErr_WarnEx(convergence_warning.ptr(), msg, 1) < 0) throw py::error_already_set();
             }
           },
           py::arg("n") = 1, "Advance n steps. A step that does not converge raises a ConvergenceWarning.")

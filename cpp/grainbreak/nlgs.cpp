@@ -17,9 +17,23 @@ inline Vec3 local_velocity(const ContactRow& row, const std::vector<Vec6>& v) {
 }  // namespace
 
 double nlgs_error(const std::vector<ContactRow>& rows, const std::vector<Vec6>& v, double* scale_out) {
-  double sum = 0, qq = 0, rr = 0, uu = 0;
+  double sum = 0, qq = 0, rr = 0, uu = 0, carried = 0;
   for (const ContactRow& row : rows) {
-    const Vec3 u = local_velocity(row, v);
+    // u is a difference of the two bodies' point velocities: it cannot be known better than
+    // round-off of their size, which `carried` accumulates.
+    Vec3 u = row.bias;
+    double point_speed = 0;
+    if (row.a_moves) {
+      const Vec3 ua = row.Ja * v[row.a];
+      u += ua;
+      point_speed += ua.norm();
+    }
+    if (row.b_moves) {
+      const Vec3 ub = row.Jb * v[row.b];
+      u += ub;
+      point_speed += ub.norm();
+    }
+    carried += point_speed * point_speed;
     // Bond point: the residual is taken on the shifted impulse r~ = r + s e_n (MODEL.md §6); the
     // scale uses the physical r and q, since a strong bond's s would otherwise dominate it and
     // hide the residual of every other point.
@@ -30,7 +44,10 @@ double nlgs_error(const std::vector<ContactRow>& rows, const std::vector<Vec6>& 
     rr += row.r.squaredNorm();
     uu += u.squaredNorm();
   }
-  const double scale = std::sqrt(std::max({qq, rr, uu}));
+  // Floor: relative velocities are measured against 1e-4 of the bodies' own point speeds, so a
+  // problem whose q, r and u are all at round-off of those speeds (a bonded fragment in free
+  // flight) counts as solved; without the floor its relative error would be noise / noise.
+  const double scale = std::sqrt(std::max({qq, rr, uu, 1e-8 * carried}));
   if (scale_out) *scale_out = scale;
   return scale > 0 ? std::sqrt(sum) / scale : std::sqrt(sum);
 }

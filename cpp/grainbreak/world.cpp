@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <unordered_map>
 
 namespace grainbreak {
 
@@ -236,10 +237,22 @@ void World::assemble(const std::vector<Pose>& poses, const std::vector<InverseMa
   records_.clear();
   warm_next_.clear();
   assemble_bonds(poses, inv);
+  // Points that two subgrains of one fragment share with the same other fragment (a grain's
+  // corner resting on a plate is a vertex of several of its tetrahedra) are one contact: keep the
+  // first, since the fragment moves rigidly. Only scenes with bonds pay for this.
+  const std::vector<int>& fragment = fragments();
+  std::unordered_map<uint64_t, std::vector<int>> fragment_pair_rows;
   for (size_t k = 0; k < manifolds_.size(); ++k) {
     const Manifold& m = manifolds_[k];
     const auto [a, b] = manifold_pairs_[k];
     const double mu = pair_friction(a, b);
+    std::vector<int>* shared = nullptr;
+    double same_point = 0;
+    if (!bonds_.empty()) {
+      const int fa = fragment[a], fb = fragment[b];
+      shared = &fragment_pair_rows[pair_key(std::min(fa, fb), std::max(fa, fb))];
+      same_point = 1e-9 * std::min(models_[a].shape.bounding_radius, models_[b].shape.bounding_radius);
+    }
     Mat3 C;
     Vec3 t1, t2;
     tangent_basis(m.normal, t1, t2);
@@ -247,9 +260,20 @@ void World::assemble(const std::vector<Pose>& poses, const std::vector<InverseMa
     const uint64_t key = pair_key(a, b);
     for (int p = 0; p < m.count; ++p) {
       const ManifoldPoint& mp = m.points[p];
+      if (shared) {
+        bool duplicate = false;
+        for (int k2 : *shared) {
+          const ContactRecord& other = records_[k2];
+          const double sign = fragment[other.body_a] == fragment[a] ? 1.0 : -1.0;
+          duplicate = duplicate || ((other.point - mp.point).norm() <= same_point &&
+                                    sign * other.normal.dot(m.normal) > 1.0 - 1e-9);
+        }
+        if (duplicate) continue;
+      }
       ContactRow row;
       if (!fill_row(row, a, b, C, mp.point, mp.gap, poses, inv)) continue;
       row.mu = mu;
+      if (shared) shared->push_back(int(records_.size()));
       // Warm start by feature identity from the last step's world impulse.
       const auto it = std::lower_bound(warm_.begin(), warm_.end(), std::make_pair(key, mp.feature_id),
                                        [](const WarmEntry& e, const std::pair<uint64_t, uint64_t>& kf) {
