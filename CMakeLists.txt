@@ -19,15 +19,23 @@ endif()
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(CGAL REQUIRED)
 
-# The core: one concept per file; CGAL only in the two *_cgal.cpp translation units.
+# The core: one concept per file. CGAL (and its -frounding-math) only in the *_cgal.cpp
+# translation units, compiled apart behind small headers.
 file(GLOB GRAINBREAK_CORE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cpp/grainbreak/*.cpp)
-add_library(grainbreak_core STATIC ${GRAINBREAK_CORE_SOURCES})
+file(GLOB GRAINBREAK_CGAL_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cpp/grainbreak/*_cgal.cpp)
+list(REMOVE_ITEM GRAINBREAK_CORE_SOURCES ${GRAINBREAK_CGAL_SOURCES})
+add_library(grainbreak_cgal OBJECT ${GRAINBREAK_CGAL_SOURCES})
+target_include_directories(grainbreak_cgal PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/cpp)
+target_link_libraries(grainbreak_cgal PUBLIC Eigen3::Eigen PRIVATE CGAL::CGAL)
+add_library(grainbreak_core STATIC ${GRAINBREAK_CORE_SOURCES} $<TARGET_OBJECTS:grainbreak_cgal>)
 target_include_directories(grainbreak_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/cpp)
-target_link_libraries(grainbreak_core PUBLIC Eigen3::Eigen PRIVATE CGAL::CGAL)
-target_compile_options(grainbreak_core PRIVATE -Wall -Wextra -Wno-maybe-uninitialized)
-if(GRAINBREAK_NATIVE)
-  target_compile_options(grainbreak_core PUBLIC -march=native)
-endif()
+target_link_libraries(grainbreak_core PUBLIC Eigen3::Eigen gmp mpfr)
+foreach(target grainbreak_core grainbreak_cgal)
+  target_compile_options(${target} PRIVATE -Wall -Wextra -Wno-maybe-uninitialized)
+  if(GRAINBREAK_NATIVE)
+    target_compile_options(${target} PUBLIC -march=native)
+  endif()
+endforeach()
 
 # Python bindings: one file per domain, module grainbreak._core.
 if(SKBUILD OR GRAINBREAK_PYTHON)

@@ -1,6 +1,8 @@
 // NLGS sweeps on body velocities (never assembling the global Delassus matrix).
 #include "grainbreak/nlgs.hpp"
 
+#include <algorithm>
+#include <cfloat>
 #include <cmath>
 
 namespace grainbreak {
@@ -16,13 +18,13 @@ inline Vec3 local_velocity(const ContactRow& row, const std::vector<Vec6>& v) {
 
 }  // namespace
 
-double nlgs_error(const std::vector<ContactRow>& rows, const std::vector<Vec6>& v, double* scale_out) {
+double nlgs_error(const std::vector<ContactRow>& rows, const std::vector<Vec6>& v, double tolerance, double* scale_out) {
   double sum = 0, qq = 0, rr = 0, uu = 0, carried = 0;
   for (const ContactRow& row : rows) {
-    // u is a difference of the two bodies' point velocities: it cannot be known better than
-    // round-off of their size, which `carried` accumulates.
+    // u is a difference of velocities that can be much larger than u itself (the bodies' point
+    // speeds, the velocity a bond's shifted impulse carries): `carried` sums their sizes.
     Vec3 u = row.bias;
-    double point_speed = 0;
+    double point_speed = row.bias.norm() + row.shift * row.W.col(0).norm();
     if (row.a_moves) {
       const Vec3 ua = row.Ja * v[row.a];
       u += ua;
@@ -44,12 +46,13 @@ double nlgs_error(const std::vector<ContactRow>& rows, const std::vector<Vec6>& 
     rr += row.r.squaredNorm();
     uu += u.squaredNorm();
   }
-  // Floor: relative velocities are measured against 1e-4 of the bodies' own point speeds, so a
-  // problem whose q, r and u are all at round-off of those speeds (a bonded fragment in free
-  // flight) counts as solved; without the floor its relative error would be noise / noise.
-  const double scale = std::sqrt(std::max({qq, rr, uu, 1e-8 * carried}));
+  // Floor: a residual at the round-off of the carried velocities (64 epsilon) reads as the
+  // tolerance, so a problem solved to round-off (a bonded fragment in free flight, bodies at
+  // rest) converges instead of reporting noise / noise.
+  const double round_off = 64 * DBL_EPSILON * std::sqrt(carried);
+  const double scale = std::max(std::sqrt(std::max({qq, rr, uu})), round_off / tolerance);
   if (scale_out) *scale_out = scale;
-  return scale > 0 ? std::sqrt(sum) / scale : std::sqrt(sum);
+  return scale > 0 ? std::sqrt(sum) / scale : 0.0;
 }
 
 NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const NlgsSettings& settings) {
@@ -63,6 +66,12 @@ NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const
   // At least one sweep (as Siconos' and LMGC90's NLGS): the error is relative to the largest of
   // |q|, |r|, |u|, so a stale warm start beside a wide-open gap (q_n = g/h) could pass unswept.
   result.error = INFINITY;
+  // The full error costs about half a sweep, so it is evaluated at sweeps chosen from the
+  // convergence rate seen so far: every sweep at first, then at the predicted sweep, never more
+  // than iterations/8 ahead (at most ~12% extra sweeps when the prediction is off). A step never
+  // stops on a stale error: the exit error is always evaluated at the exit sweep.
+  int next_check = 1, last_check = 0;
+  double last_error = INFINITY;
   while (result.error > settings.tolerance && result.iterations < settings.max_iterations) {
     for (ContactRow& row : rows) {
       // Local problem u = W r + q_loc with the other points' impulses frozen.
@@ -82,8 +91,18 @@ NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const
       if (row.b_responds) v[row.b].noalias() += row.Gb * dr;
     }
     ++result.iterations;
-    result.error = nlgs_error(rows, v, &result.scale);
+    if (result.iterations < next_check && result.iterations < settings.max_iterations) continue;
+    result.error = nlgs_error(rows, v, settings.tolerance, &result.scale);
     if (!std::isfinite(result.error)) break;
+    int ahead = 1;
+    if (result.error < last_error && last_check > 0) {
+      const double rate = std::log(result.error / last_error) / (result.iterations - last_check);
+      const double predicted = std::log(settings.tolerance / result.error) / rate;
+      ahead = int(std::clamp(predicted, 1.0, std::max(1.0, result.iterations / 8.0)));
+    }
+    last_check = result.iterations;
+    last_error = result.error;
+    next_check = result.iterations + ahead;
   }
   result.converged = result.error <= settings.tolerance;
   return result;

@@ -46,7 +46,9 @@ NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& velociti
                       const NlgsSettings& settings);
 
 // MODEL.md §6 error of the current impulses and velocities (shifted variables on bond points);
-// `scale` receives the normalisation max(|q|, |r|, |u|).
-double nlgs_error(const std::vector<ContactRow>& rows, const std::vector<Vec6>& velocities, double* scale = nullptr);
+// `scale` receives the normalisation max(|q|, |r|, |u|), floored at the round-off of the carried
+// velocities over the tolerance.
+double nlgs_error(const std::vector<ContactRow>& rows, const std::vector<Vec6>& velocities, double tolerance,
+                  double* scale = nullptr);
 
 }  // namespace grainbreak

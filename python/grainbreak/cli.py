@@ -3,11 +3,13 @@ from __future__ import annotations
 
 import argparse
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from . import scenes
+from ._core import ConvergenceWarning
 from .vtk import VtkSeries
 
 
@@ -46,7 +48,9 @@ def run_demo(out_dir="out/demo", duration=0.6, frames=60, n_tetrahedra=24, n_box
     t0 = time.perf_counter()
     sweeps, unconverged = [], 0
     for k in range(1, steps + 1):
-        world.step()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)  # counted and printed instead
+            world.step()
         stats = world.solver_stats
         sweeps.append(stats["iterations"])
         unconverged += not stats["converged"]
@@ -66,6 +70,32 @@ def run_demo(out_dir="out/demo", duration=0.6, frames=60, n_tetrahedra=24, n_box
     return world
 
 
+def run_impact(out_dir="out/impact", cohesions=(1e4, 1e5, 1e6), speed=2.0, duration=0.04, seed=3):
+    """Breakable grains dropped on a plate: fragments and intact bonds against cohesion."""
+    print(f"grainbreak impact: a 4 cm grain of ~12 tetrahedra hits a plate at {speed:g} m/s")
+    print(f"{'cohesion (Pa)':>14} {'subgrains':>10} {'fragments':>10} {'intact bonds':>13} {'largest (mm)':>13} "
+          f"{'ms/step':>8} {'unconverged':>12}")
+    for cohesion in cohesions:
+        world, bodies = scenes.grain_impact(cohesion, speed=speed, seed=seed)
+        series = VtkSeries(out_dir, f"impact_c{cohesion:.0e}")
+        steps = int(round(duration / world.dt))
+        series.write(world)
+        t0 = time.perf_counter()
+        unconverged = 0
+        for k in range(1, steps + 1):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ConvergenceWarning)  # counted and printed instead
+                world.step()
+            unconverged += not world.solver_stats["converged"]
+            if k % max(1, steps // 40) == 0:
+                series.write(world)
+        ms = 1e3 * (time.perf_counter() - t0) / steps
+        f = world.fragments(bodies)
+        print(f"{cohesion:14.0e} {len(bodies):10d} {len(f['size']):10d} {world.bonds()['intact'].mean():13.2f} "
+              f"{1e3 * f['size'].max():13.2f} {ms:8.3f} {unconverged:12d}")
+    print(f"VTK series in {out_dir}/ (impact_c*_bodies.pvd: colour by 'fragment'; *_bonds.pvd: 'intact', 'force')")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="grainbreak", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -73,9 +103,14 @@ def main(argv=None):
     demo.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
     demo.add_argument("--duration", type=float, default=0.6, help="simulated time in s (default 0.6)")
     demo.add_argument("--seed", type=int, default=0)
+    impact = sub.add_parser("impact", help="breakable grains dropped on a plate, for three cohesions")
+    impact.add_argument("--out", default="out/impact", help="output folder (default out/impact)")
+    impact.add_argument("--speed", type=float, default=2.0, help="impact speed in m/s (default 2)")
     args = parser.parse_args(argv)
     if args.command == "demo":
         run_demo(out_dir=args.out, duration=args.duration, seed=args.seed)
+    elif args.command == "impact":
+        run_impact(out_dir=args.out, speed=args.speed)
 
 
 if __name__ == "__main__":

@@ -8,7 +8,7 @@ import numpy as np
 from .world import World
 
 __all__ = ["regular_tetrahedron", "box_vertices", "open_box", "incline", "box_stack", "drop", "load_npz", "cube_tetrahedra",
-           "bonded_blocks"]
+           "bonded_blocks", "grain_impact"]
 
 
 def regular_tetrahedron(edge=1.0, center=(0.0, 0.0, 0.0)):
@@ -212,3 +212,23 @@ def _bond_if_shared(world, i, j, cohesion_n, cohesion_t):
         if "share no face" in str(exc):
             return None
         raise
+
+
+def grain_impact(cohesion, speed=2.0, max_size=0.04, n_subgrains=12, seed=3, density=2600.0, friction=0.5,
+                 dt=2e-5, tolerance=1e-4):
+    """A breakable grain (paper §2: 5 half-planes of 2 vertices, elongation 1) meshed into about
+    ``n_subgrains`` tetrahedra, just above a fixed plate and moving down at ``speed`` (m/s).
+
+    Returns (world, grain body indices).
+    """
+    from .grains import random_polyhedron
+    from .meshing import TetMesh, mesh_polyhedron
+
+    mesh = mesh_polyhedron(random_polyhedron(max_size, 1.0, 5, 2, seed=seed), n_subgrains)
+    world = World(dt, friction=friction, tolerance=tolerance, max_iterations=5000)
+    world.add_box((0, 0, -0.25 * max_size), (2.5 * max_size, 2.5 * max_size, 0.25 * max_size), fixed=True,
+                  material="plate")
+    lift = np.array([0.0, 0.0, mesh.points[:, 2].min() - 0.01 * max_size])
+    _, bodies = world.add_grain(TetMesh(mesh.points - lift, mesh.tets), density, cohesion,
+                                velocity=(0.0, 0.0, -speed))
+    return world, bodies

@@ -1,8 +1,10 @@
 """VTK time series of a World, written frame by frame so that a long run loses no data.
 
-Each frame is one ``.vtu`` file of the bodies (triangulated faces, cell data ``body``) and one of
-the contact points (vertex cells with ``normal``, ``force`` in N, ``gap``, ``status``); a ``.pvd``
-collection per series is rewritten after every frame, so ParaView can open a run while it goes on.
+Each frame is one ``.vtu`` file of the bodies (triangulated faces, cell data ``body`` and
+``fragment``), one of the contact points (vertex cells with ``normal``, ``force`` in N, ``gap``,
+``status``) and, when the world has bonds, one of the bond points (``intact``, ``force`` in N,
+``normal``); a ``.pvd`` collection per kind is rewritten after every frame, so ParaView can open a
+run while it goes on.
 """
 from __future__ import annotations
 
@@ -50,8 +52,9 @@ class VtkSeries:
         k = len(self._frames)
         bodies_file = f"{self.name}_bodies_{k:05d}.vtu"
         contacts_file = f"{self.name}_contacts_{k:05d}.vtu"
+        bonds_file = f"{self.name}_bonds_{k:05d}.vtu" if world.num_bonds else None
         points, triangles, owner = body_mesh(world)
-        cell_data = {"body": [owner]}
+        cell_data = {"body": [owner], "fragment": [world.fragment_labels()[owner]]}
         if self.body_data is not None:
             for key, values in self.body_data(world).items():
                 cell_data[key] = [np.asarray(values)[owner]]
@@ -66,17 +69,27 @@ class VtkSeries:
                      meshio.Mesh(c["point"].reshape(-1, 3), [("vertex", np.arange(n).reshape(-1, 1))],
                                  point_data={"normal": c["normal"], "force": forces, "gap": c["gap"],
                                              "status": c["status"].astype(np.int32)}), binary=True)
-        self._frames.append((world.time, bodies_file, contacts_file))
+        if bonds_file:
+            b = world.bonds()
+            n = len(b["area"])
+            meshio.write(self.directory / bonds_file,
+                         meshio.Mesh(b["point"].reshape(-1, 3), [("vertex", np.arange(n).reshape(-1, 1))],
+                                     point_data={"intact": b["intact"].astype(np.int32), "force": b["impulse"] / dt,
+                                                 "normal": b["normal"], "bond": b["bond"].astype(np.int32)}),
+                         binary=True)
+        self._frames.append((world.time, bodies_file, contacts_file, bonds_file))
         self._write_collections()
         return k
 
     def _write_collections(self):
-        for kind, column in (("bodies", 1), ("contacts", 2)):
+        for kind, column in (("bodies", 1), ("contacts", 2), ("bonds", 3)):
+            if self._frames[-1][column] is None:
+                continue
             lines = ['<?xml version="1.0"?>',
                      '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">',
                      "  <Collection>"]
             lines += [f'    <DataSet timestep="{frame[0]:.9g}" part="0" file="{frame[column]}"/>'
-                      for frame in self._frames]
+                      for frame in self._frames if frame[column] is not None]
             lines += ["  </Collection>", "</VTKFile>", ""]
             path = self.directory / f"{self.name}_{kind}.pvd"
             tmp = path.with_suffix(".pvd.tmp")

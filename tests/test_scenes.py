@@ -1,0 +1,86 @@
+"""Scene loading (neutral .npz format) and LMGC90's aqueduct on a shortened run."""
+import warnings
+
+import numpy as np
+import pytest
+
+import grainbreak
+from grainbreak import scenes
+
+
+@pytest.fixture
+def aqueduct(shared_dir):
+    path = shared_dir / "scenes" / "aqueduc_pr.npz"
+    if not path.exists():
+        pytest.skip(f"{path} not found")
+    return path
+
+
+def test_aqueduct_loads_with_lmgc90_settings(aqueduct):
+    world, info = scenes.load_npz(aqueduct)
+    data = np.load(aqueduct)
+    assert world.num_bodies == 322 and info["nb_steps"] == 240
+    assert world.dt == pytest.approx(1e-4) and world.alert == pytest.approx(5e-3)
+    # Bodies keep the scene's mass properties (exact volume integrals against LMGC90's numbers).
+    blocks = ~data["fixed"]
+    np.testing.assert_allclose(world.masses[blocks], data["mass"][blocks], rtol=1e-9)
+    np.testing.assert_allclose(world.positions[blocks], data["centroid"][blocks], atol=1e-9)
+    assert set(world.materials) >= {"plane", "block"}
+
+
+def test_aqueduct_stands_on_a_shortened_run(aqueduct):
+    world, info = scenes.load_npz(aqueduct)
+    blocks = np.nonzero(~info["fixed"])[0]
+    plane = int(np.nonzero(info["is_plane"])[0][0])
+    x0 = world.positions[blocks].copy()
+    min_gap, unconverged = np.inf, 0
+    for _ in range(40):
+        world.step()
+        unconverged += not world.solver_stats["converged"]
+        min_gap = min(min_gap, world.contacts()["gap"].min())
+    assert unconverged == 0
+    assert np.linalg.norm(world.positions[blocks] - x0, axis=1).max() < 1e-3
+    assert -min_gap < 1e-4
+    # Block-plane pairs use 0.95, block-block 0.8: the plane's contacts never exceed their cone.
+    c = world.contacts()
+    on_plane = (c["body_a"] == plane) | (c["body_b"] == plane)
+    assert on_plane.any() and (~on_plane).any()
+    ratio = np.hypot(c["impulse"][:, 1], c["impulse"][:, 2]) / np.maximum(c["impulse"][:, 0], 1e-300)
+    assert ratio[on_plane].max() <= 0.95 * (1 + 1e-9)
+    assert ratio[~on_plane].max() <= 0.8 * (1 + 1e-9)
+    # The plane carries the weight of the aqueduct.
+    total_mass = world.masses[blocks].sum()
+    assert world.reaction(plane)[2] == pytest.approx(-total_mass * 9.81, rel=1e-2)
+
+
+def test_pair_friction_table():
+    # Gravity tilted to tan = 0.5: beyond the default 0.3, below the steel-sand 0.7.
+    angle = np.arctan(0.5)
+    w = grainbreak.World(1e-3, gravity=(9.81 * np.sin(angle), 0, -9.81 * np.cos(angle)), friction=0.3,
+                         tolerance=1e-10, max_iterations=100_000)
+    w.set_pair_friction("sand", "steel", 0.6)
+    w.set_pair_friction("steel", "sand", 0.7)  # the order of the names does not matter: replaces 0.6
+    w.add_box((0, 0, -0.05), (1, 1, 0.05), fixed=True, material="steel")
+    sand = w.add_box((0, 0, 0.05), (0.05, 0.05, 0.05), density=1000.0, material="sand")
+    default = w.add_box((0.5, 0, 0.05), (0.05, 0.05, 0.05), density=1000.0)
+    w.step(200)
+    assert abs(w.velocities[sand, 0]) < 1e-9
+    assert w.velocities[default, 0] == pytest.approx(9.81 * (np.sin(angle) - 0.3 * np.cos(angle)) * w.time, rel=1e-6)
+    with pytest.raises(ValueError, match="set_pair_friction\\(sand, steel\\): friction"):
+        w.set_pair_friction("sand", "steel", -1.0)
+
+
+def test_load_npz_bad_input(tmp_path):
+    missing = tmp_path / "missing.npz"
+    np.savez(missing, vertices=np.zeros((4, 3)))
+    with pytest.raises(ValueError, match="missing.npz: missing arrays"):
+        scenes.load_npz(missing)
+    broken = tmp_path / "broken.npz"
+    broken.write_text("not a zip file")
+    with pytest.raises(ValueError, match="broken.npz: not a readable"):
+        scenes.load_npz(broken)
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, vertices=np.zeros((8, 3)), vertex_offsets=np.array([0, 4, 9]), density=np.ones(2),
+             fixed=np.zeros(2, bool), dt=1e-3, theta=0.5, gravity=np.zeros(3))
+    with pytest.raises(ValueError, match="bad.npz: vertex_offsets"):
+        scenes.load_npz(bad)
