@@ -29,8 +29,9 @@ SCENE = Path(__file__).resolve().parents[1].parent / "shared" / "scenes" / "aque
 LMGC90 = {"ms_per_step": 958.0, "contacts": 4148, "sweeps": 226.7, "ns_per_update": 827.0}
 
 
-def run(path, steps):
-    world, info = scenes.load_npz(path)
+def run(path, steps, tolerance=None):
+    overrides = {} if tolerance is None else {"tolerance": tolerance, "max_iterations": 100_000}
+    world, info = scenes.load_npz(path, **overrides)
     blocks = np.nonzero(~info["fixed"])[0]
     x0 = world.positions[blocks].copy()
     per_step, detect, solve, contacts, sweeps, errors = [], [], [], [], [], []
@@ -66,10 +67,13 @@ def main(argv=None):
     parser.add_argument("--steps", type=int, default=240)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--scene", default=str(SCENE))
+    parser.add_argument("--tolerance", type=float, default=None,
+                        help="NLGS tolerance on the MODEL.md §6 error (default: the scene's, 1e-4)")
     args = parser.parse_args(argv)
-    runs = [run(args.scene, args.steps) for _ in range(args.repeats)]
+    runs = [run(args.scene, args.steps, args.tolerance) for _ in range(args.repeats)]
     med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
-    print(f"aqueduct: {args.steps} steps, median of {args.repeats} runs")
+    tolerance = args.tolerance if args.tolerance is not None else 1e-4
+    print(f"aqueduct: {args.steps} steps, tolerance {tolerance:g}, median of {args.repeats} runs")
     print(f"{'':28} {'grainbreak':>12} {'LMGC90':>10} {'ratio':>8}")
     for key, label in [("ms_per_step", "ms per step"), ("contacts", "contacts per step"),
                        ("sweeps", "NLGS sweeps per step"), ("ns_per_update", "ns per contact update")]:
@@ -88,8 +92,9 @@ def main(argv=None):
     with out.open("a", newline="") as f:
         writer = csv.writer(f)
         if new:
-            writer.writerow(["date", "steps", "repeats", *med.keys()])
-        writer.writerow([time.strftime("%Y-%m-%d %H:%M"), args.steps, args.repeats, *(f"{v:.6g}" for v in med.values())])
+            writer.writerow(["date", "steps", "repeats", "tolerance", *med.keys()])
+        writer.writerow([time.strftime("%Y-%m-%d %H:%M"), args.steps, args.repeats, tolerance,
+                         *(f"{v:.6g}" for v in med.values())])
     return 0 if stands else 1
 
 
