@@ -33,11 +33,12 @@ def test_aqueduct_stands_on_a_shortened_run(aqueduct):
     blocks = np.nonzero(~info["fixed"])[0]
     plane = int(np.nonzero(info["is_plane"])[0][0])
     x0 = world.positions[blocks].copy()
-    min_gap, unconverged = np.inf, 0
+    min_gap, unconverged, plane_impulse = np.inf, 0, 0.0
     for _ in range(40):
         world.step()
         unconverged += not world.solver_stats["converged"]
         min_gap = min(min_gap, world.contacts()["gap"].min())
+        plane_impulse -= world.reaction(plane)[2] * world.dt  # what the plane gives the blocks
     assert unconverged == 0
     assert np.linalg.norm(world.positions[blocks] - x0, axis=1).max() < 1e-3
     assert -min_gap < 1e-4
@@ -48,9 +49,10 @@ def test_aqueduct_stands_on_a_shortened_run(aqueduct):
     ratio = np.hypot(c["impulse"][:, 1], c["impulse"][:, 2]) / np.maximum(c["impulse"][:, 0], 1e-300)
     assert ratio[on_plane].max() <= 0.95 * (1 + 1e-9)
     assert ratio[~on_plane].max() <= 0.8 * (1 + 1e-9)
-    # The plane carries the weight of the aqueduct.
-    total_mass = world.masses[blocks].sum()
-    assert world.reaction(plane)[2] == pytest.approx(-total_mass * 9.81, rel=1e-2)
+    # Impulse-momentum balance of the blocks: plane impulse - weight x t = momentum gained.
+    masses = world.masses[blocks]
+    momentum = np.dot(masses, world.velocities[blocks, 2])
+    assert plane_impulse - masses.sum() * 9.81 * world.time == pytest.approx(momentum, abs=1e-9 * plane_impulse)
 
 
 def test_pair_friction_table():

@@ -91,8 +91,7 @@ def test_tetrahedron_dropped_on_plane_ends_at_rest_on_a_face():
     rng = np.random.default_rng(3)
     q = rng.normal(size=4)
     q /= np.linalg.norm(q)
-    from grainbreak.cli import _rotation
-    tet = w.add_polyhedron(scenes.regular_tetrahedron(0.1) @ _rotation(q).T + [0, 0, 0.12], 2500.0,
+    tet = w.add_polyhedron(scenes.regular_tetrahedron(0.1) @ scenes.rotation_matrix(q).T + [0, 0, 0.12], 2500.0,
                            angular_velocity=(2.0, -1.0, 0.5))
     w.step(6000)  # 3 s
     assert np.linalg.norm(w.velocities[tet]) < 1e-6

@@ -14,14 +14,7 @@ using namespace grainbreak;
 
 namespace grainbreak_bindings {
 
-using RowMatrixX3d = Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>;
 using RowMatrixX3i = Eigen::Matrix<int, Eigen::Dynamic, 3, Eigen::RowMajor>;
-
-std::vector<Vec3> to_points(const Eigen::Ref<const RowMatrixX3d>& V) {
-  std::vector<Vec3> pts(V.rows());
-  for (Eigen::Index i = 0; i < V.rows(); ++i) pts[i] = V.row(i).transpose();
-  return pts;
-}
 
 HullMesh to_hull_mesh(const Eigen::Ref<const RowMatrixX3d>& V, const Eigen::Ref<const RowMatrixX3i>& T) {
   HullMesh mesh;

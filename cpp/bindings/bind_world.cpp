@@ -15,14 +15,7 @@ namespace grainbreak_bindings {
 
 namespace {
 
-using RowMatrixX3d = Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>;
 using RowMatrixX4d = Eigen::Matrix<double, Eigen::Dynamic, 4, Eigen::RowMajor>;
-
-std::vector<Vec3> rows_to_points(const Eigen::Ref<const RowMatrixX3d>& V) {
-  std::vector<Vec3> pts(V.rows());
-  for (Eigen::Index i = 0; i < V.rows(); ++i) pts[i] = V.row(i).transpose();
-  return pts;
-}
 
 // A 3-sequence whose entries may be None (free component); sets mask and values.
 void parse_components(const py::object& obj, const char* name, int offset, std::array<bool, 6>& mask, Vec6& value) {
@@ -90,7 +83,7 @@ void bind_world(py::module_& m) {
           "add_polyhedron",
           [](World& w, const Eigen::Ref<const RowMatrixX3d>& vertices, double density, const Vec3& velocity,
              const Vec3& angular_velocity, bool fixed, const std::string& material) {
-            return w.add_polyhedron(rows_to_points(vertices), density, velocity, angular_velocity, fixed, material);
+            return w.add_polyhedron(to_points(vertices), density, velocity, angular_velocity, fixed, material);
           },
           py::arg("vertices"), py::arg("density"), py::arg("velocity") = Vec3::Zero(),
           py::arg("angular_velocity") = Vec3::Zero(), py::arg("fixed") = false, py::arg("material") = "default",

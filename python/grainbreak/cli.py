@@ -22,17 +22,10 @@ def kinetic_energy(world):
         if world.is_fixed(i):
             continue
         q = world.orientations[i]
-        R = _rotation(q)
+        R = scenes.rotation_matrix(q)
         w_body = R.T @ w[i]
         energy += 0.5 * float(np.dot(world.inertia(i) * w_body, w_body))
     return energy
-
-
-def _rotation(q):
-    w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
 def run_demo(out_dir="out/demo", duration=0.6, frames=60, n_tetrahedra=24, n_boxes=12, seed=0):

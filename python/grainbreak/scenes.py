@@ -7,7 +7,7 @@ import numpy as np
 
 from .world import World
 
-__all__ = ["regular_tetrahedron", "box_vertices", "open_box", "incline", "box_stack", "drop", "load_npz", "cube_tetrahedra",
+__all__ = ["rotation_matrix", "regular_tetrahedron", "box_vertices", "open_box", "incline", "box_stack", "drop", "load_npz", "cube_tetrahedra",
            "bonded_blocks", "grain_impact"]
 
 
@@ -81,7 +81,7 @@ def drop(n_tetrahedra=20, n_boxes=10, size=0.05, seed=0, dt=2e-4, friction=0.4, 
         ix, iy = divmod(cell, per_side)
         center = np.array([(ix - (per_side - 1) / 2) * pitch, (iy - (per_side - 1) / 2) * pitch,
                            1.5 * size + layer * pitch]) + rng.uniform(-0.1, 0.1, 3) * size
-        rotation = _random_rotation(rng)
+        rotation = rotation_matrix(rng.normal(size=4))
         if k < n_tetrahedra:
             local = regular_tetrahedron(edge=1.2 * size)
         else:
@@ -91,9 +91,9 @@ def drop(n_tetrahedra=20, n_boxes=10, size=0.05, seed=0, dt=2e-4, friction=0.4, 
     return world, bodies
 
 
-def _random_rotation(rng):
-    q = rng.normal(size=4)
-    w, x, y, z = q / np.linalg.norm(q)
+def rotation_matrix(q):
+    """3 by 3 rotation of the unit quaternion q = (w, x, y, z) (the World's orientation layout)."""
+    w, x, y, z = np.asarray(q, dtype=float) / np.linalg.norm(q)
     return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
                      [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
