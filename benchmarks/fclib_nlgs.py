@@ -36,22 +36,11 @@ import numpy as np  # noqa: E402
 
 from grainbreak import FrictionProblem, frictional_error  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from machine import machine_name  # noqa: E402
+
 HERE = Path(__file__).resolve().parent
 SICONOS_PYTHON = "/usr/bin/python3"
-
-
-def machine_name() -> str:
-    model = platform.processor() or ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1]
-                break
-    except OSError:
-        pass
-    slug = re.sub(r"\((r|tm)\)", "", model.lower())
-    slug = re.sub(r"[^a-z0-9]+", "-", slug).strip("-") or platform.node() or "unknown"
-    return f"{slug}-{os.cpu_count()}cpu"
 
 
 def write_siconos_dat(p: FrictionProblem, path: Path) -> None:

@@ -5,7 +5,7 @@ import re
 
 
 def machine_name():
-    """CPU model and core count as a slug, e.g. ``intel-xeon-processor-2c``."""
+    """CPU model and core count as a slug, e.g. ``intel-xeon-processor-2cpu``."""
     model = platform.processor() or platform.machine()
     try:
         with open("/proc/cpuinfo") as f:
@@ -16,4 +16,4 @@ def machine_name():
     except OSError:
         pass
     slug = re.sub(r"[^a-z0-9]+", "-", re.sub(r"\((r|tm)\)", "", model.lower())).strip("-")
-    return f"{slug}-{os.cpu_count()}c"
+    return f"{slug}-{os.cpu_count()}cpu"
