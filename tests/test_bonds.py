@@ -144,6 +144,20 @@ def test_fragments_after_breaking_bonds_by_hand():
     assert sorted(f["volume"]) == pytest.approx([SIZE ** 3 / 6, 5 * SIZE ** 3 / 6, SIZE ** 3], rel=1e-12)
 
 
+def test_fragment_sieve_size_is_the_intermediate_extent():
+    world = grainbreak.World(1e-3)
+    tets = scenes.cube_tetrahedra((0, 0, 0), 1.0) * [0.3, 0.2, 0.1]  # a 0.3 x 0.2 x 0.1 box in 6 pieces
+    bodies = [world.add_polyhedron(t, 1000.0) for t in tets]
+    for i in bodies:
+        for j in bodies:
+            if i < j:
+                scenes._bond_if_shared(world, i, j, 1e3, None)
+    f = world.fragments(sieve=True)
+    assert len(f["volume"]) == 1
+    assert f["volume"][0] == pytest.approx(0.3 * 0.2 * 0.1, rel=1e-12)
+    assert f["sieve_size"][0] == pytest.approx(0.2, rel=1e-9)
+
+
 class TestBadInput:
     def world_with_two_tets(self):
         world = grainbreak.World(1e-3)

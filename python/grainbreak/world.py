@@ -47,13 +47,15 @@ class World(_core.World):
         """Body indices of each grain added with add_grain (list of arrays)."""
         return list(self._grains)
 
-    def fragments(self, bodies=None):
+    def fragments(self, bodies=None, sieve=False):
         """Fragments (MODEL.md §5): bodies connected by intact bond points.
 
         bodies: the bodies to consider (default: every body that is not fixed).
         Returns a dict: ``label`` (per considered body, fragments numbered 0..F-1), ``bodies`` (the
         considered body indices), and per fragment ``volume`` (m^3), ``mass`` (kg) and ``size`` (the
-        volume-equivalent diameter (6 V / pi)^(1/3), m).
+        volume-equivalent diameter (6 V / pi)^(1/3), m). With ``sieve=True`` also ``sieve_size``:
+        the intermediate principal extent of the fragment's vertices
+        (:func:`grainbreak.granulometry.sieve_size`).
         """
         if bodies is None:
             bodies = np.array([i for i in range(self.num_bodies) if not self.is_fixed(i)], dtype=np.int64)
@@ -62,5 +64,12 @@ class World(_core.World):
         _, label = np.unique(labels, return_inverse=True)
         volume = np.bincount(label, weights=self.volumes[bodies])
         mass = np.bincount(label, weights=self.masses[bodies])
-        return {"label": label, "bodies": bodies, "volume": volume, "mass": mass,
-                "size": np.cbrt(6.0 * volume / np.pi)}
+        result = {"label": label, "bodies": bodies, "volume": volume, "mass": mass,
+                  "size": np.cbrt(6.0 * volume / np.pi)}
+        if sieve:
+            from .granulometry import sieve_size
+
+            result["sieve_size"] = np.array([
+                sieve_size(np.concatenate([self.body_vertices(int(i)) for i in bodies[label == f]]), f"fragment {f}")
+                for f in range(len(volume))])
+        return result
