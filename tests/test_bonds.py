@@ -183,3 +183,4 @@ class TestBadInput:
             world.add_bond(a, 9, 1e3)
         with pytest.raises(ValueError, match="unknown bond index"):
             world.break_bond(0)
+

@@ -428,9 +428,17 @@ struct FaceAxis {
   int support_vertex = -1;  // deepest vertex of the other body along the face normal
 };
 
-bool best_face_axis(const BodyView& face_body, const BodyView& vertex_body, double alert, FaceAxis& best) {
+// Faces whose separations tie within `tie` (touching polyhedra, e.g. two subgrains meeting at a
+// vertex, are separated by a whole cone of planes) go to the normal closest to `toward`, the
+// direction from the face body's centre to the other's: the plane between them, not a side face.
+bool best_face_axis(const BodyView& face_body, const BodyView& vertex_body, double alert, const Vec3& toward,
+                    double tie, FaceAxis& best) {
   const int nv = int(vertex_body.shape->vertices.size());
-  for (int f = 0; f < face_body.shape->num_faces(); ++f) {
+  const int nf = face_body.shape->num_faces();
+  constexpr int kMaxTied = 64;
+  double separation[kMaxTied];
+  int support[kMaxTied];
+  for (int f = 0; f < nf; ++f) {
     const Vec3 n = face_body.normals[f];
     double lowest = kInfinity;
     int argmin = 0;
@@ -443,7 +451,21 @@ bool best_face_axis(const BodyView& face_body, const BodyView& vertex_body, doub
     }
     const double s = lowest - face_body.planes[f];
     if (s > alert) return false;
+    if (f < kMaxTied) {
+      separation[f] = s;
+      support[f] = argmin;
+    }
     if (s > best.separation) best = {s, f, argmin};
+  }
+  if (nf > kMaxTied) return true;
+  double best_alignment = face_body.normals[best.face].dot(toward);
+  const double best_separation = best.separation;
+  for (int f = 0; f < nf; ++f) {
+    const double alignment = face_body.normals[f].dot(toward);
+    if (separation[f] >= best_separation - tie && alignment > best_alignment + 1e-12) {
+      best = {separation[f], f, support[f]};
+      best_alignment = alignment;
+    }
   }
   return true;
 }
@@ -565,16 +587,22 @@ bool collide(const ConvexShape& a, const Pose& pose_a, const ConvexShape& b, con
   // Separating axis test, leaving at the first axis that separates by more than alert.
   FaceAxis face_a, face_b;
   EdgeAxis edge;
-  if (!best_face_axis(A, B, alert, face_a) || !best_face_axis(B, A, alert, face_b) || !best_edge_axis(A, B, alert, edge))
+  const Vec3 a_to_b = t.norm() > 0 ? Vec3(t.normalized()) : Vec3::Zero();
+  if (!best_face_axis(A, B, alert, a_to_b, bias, face_a) || !best_face_axis(B, A, alert, -a_to_b, bias, face_b) ||
+      !best_edge_axis(A, B, alert, edge))
     return false;
 
-  // Preferred reference face: the better separation; near-ties go to the larger face, then to
-  // the body that comes first in lexicographic order of position (independent of the A/B order).
+  // Preferred reference face: the better separation; near-ties go to the normal closer to the
+  // line of centres, then to the larger face, then to the body that comes first in lexicographic
+  // order of position (all independent of the A/B order).
   bool prefer_b;
+  const double align_a = A.normals[face_a.face].dot(a_to_b), align_b = -B.normals[face_b.face].dot(a_to_b);
   if (face_b.separation > face_a.separation + bias) {
     prefer_b = true;
   } else if (face_a.separation > face_b.separation + bias) {
     prefer_b = false;
+  } else if (std::abs(align_a - align_b) > 1e-9) {
+    prefer_b = align_b > align_a;
   } else {
     const double area_a = a.face_areas[face_a.face], area_b = b.face_areas[face_b.face];
     if (std::abs(area_a - area_b) > kClipBand * std::max(area_a, area_b))
