@@ -190,8 +190,10 @@ SolveInfo solve_nlgs(const FrictionProblemData& p, std::vector<double>& r, doubl
   if (long(r.size()) != 3L * nc) r.assign(3 * nc, 0.0);
   for (std::size_t k = 0; k < r.size(); ++k)
     if (!std::isfinite(r[k])) throw InputError("frictional problem: r0[" + std::to_string(k) + "] is not finite");
-  std::vector<Mat3> Wii(nc);
-  for (int i = 0; i < nc; ++i) Wii[i] = diagonal_block(p, i);
+  // Everything of the local solves that does not change between sweeps (W_ii, its Schur
+  // complement, ...), once per solve.
+  std::vector<LocalProblem> local(nc);
+  for (int i = 0; i < nc; ++i) local[i] = make_local_problem(diagonal_block(p, i), p.mu[i]);
   const BlockColumns B = block_columns(p);
   double norm_q2 = 0;
   for (double v : p.q) norm_q2 += v * v;
@@ -212,10 +214,11 @@ SolveInfo solve_nlgs(const FrictionProblemData& p, std::vector<double>& r, doubl
       double* ri = &r[3 * i];
       double* ui = &u4[4 * i];
       const Vec3 rold(ri[0], ri[1], ri[2]);
-      const Vec3 qloc = Vec3(ui[0], ui[1], ui[2]) - Wii[i] * rold;
+      const LocalProblem& P = local[i];
+      const Vec3 qloc = Vec3(ui[0], ui[1], ui[2]) - P.W * rold;
       if (qloc[0] >= 0 && rold[0] == 0 && rold[1] == 0 && rold[2] == 0) continue;  // stays open
       Vec3 rnew;
-      solve_local_coulomb(Wii[i], qloc, p.mu[i], rnew, slip[i]);
+      solve_local_coulomb(P, qloc, rnew, slip[i]);
       const double d0 = rnew[0] - rold[0], d1 = rnew[1] - rold[1], d2 = rnew[2] - rold[2];
       if (d0 == 0 && d1 == 0 && d2 == 0) continue;
       ri[0] = rnew[0];

@@ -17,6 +17,25 @@ ContactStatus solve_local_coulomb(const Mat3& W, const Vec3& q, double mu, Vec3&
 // where the iteration starts; the result is the same exact solution.
 ContactStatus solve_local_coulomb(const Mat3& W, const Vec3& q, double mu, Vec3& r, double& slip_rate);
 
+// What the local solve of one contact needs that depends on W and mu only (not on q): built once
+// per contact by make_local_problem, reused over NLGS sweeps. The overload below taking it gives
+// the same result as solve_local_coulomb(W, q, mu, r, slip_rate) (the same arithmetic).
+struct LocalProblem {
+  Mat3 W;
+  Eigen::Matrix2d A;      // Schur complement W_tt - W_tn W_nt / W_nn
+  Eigen::Vector2d g;      // W_nt / W_nn
+  Eigen::Vector2d Wtn;    // W_tn
+  double Wnn = 0;
+  double mu = 0;
+  double inv_det_A = 0;   // 1 / det A (the stick solve, s = 0)
+  double A_max = 0;       // max |A_kl| (where the slip-rate bracket expands from)
+  bool regular = false;   // det A > 0 and tr A > 0 (else the degenerate branch)
+};
+
+LocalProblem make_local_problem(const Mat3& W, double mu);
+
+ContactStatus solve_local_coulomb(const LocalProblem& P, const Vec3& q, Vec3& r, double& slip_rate);
+
 // Squared norm of Siconos' natural-map residual of one point (fc3d_compute_error, MODEL.md §6):
 // e = r - P_K(r - (u + mu |u_t| e_n)).
 double local_error_squared(const Vec3& r, const Vec3& u, double mu);
