@@ -1,5 +1,7 @@
 // The exact 3x3 Signorini-Coulomb problem of one contact point (MODEL.md §4, §6).
 #pragma once
+#include <cmath>
+
 #include "grainbreak/types.hpp"
 
 namespace grainbreak {
@@ -36,11 +38,24 @@ LocalProblem make_local_problem(const Mat3& W, double mu);
 
 ContactStatus solve_local_coulomb(const LocalProblem& P, const Vec3& q, Vec3& r, double& slip_rate);
 
+// Projection onto the cone K = {|r_t| <= mu r_n}. Inline: the per-sweep error check calls it for
+// every contact.
+// sqrt(x^2 + y^2) rather than std::hypot (several times slower); impulses and velocities are far
+// from the 1e154 where the square overflows.
+inline Vec3 project_on_cone(const Vec3& r, double mu) {
+  const double normT = std::sqrt(r[1] * r[1] + r[2] * r[2]);
+  if (mu * normT <= -r[0]) return Vec3::Zero();
+  if (normT <= mu * r[0]) return r;
+  const double rn = (r[0] + mu * normT) / (1.0 + mu * mu);
+  return Vec3(rn, mu * rn * r[1] / normT, mu * rn * r[2] / normT);
+}
+
 // Squared norm of Siconos' natural-map residual of one point (fc3d_compute_error, MODEL.md §6):
 // e = r - P_K(r - (u + mu |u_t| e_n)).
-double local_error_squared(const Vec3& r, const Vec3& u, double mu);
-
-// Projection onto the cone K = {|r_t| <= mu r_n}.
-Vec3 project_on_cone(const Vec3& r, double mu);
+inline double local_error_squared(const Vec3& r, const Vec3& u, double mu) {
+  const double normUT = std::sqrt(u[1] * u[1] + u[2] * u[2]);
+  const Vec3 x(r[0] - (u[0] + mu * normUT), r[1] - u[1], r[2] - u[2]);
+  return (r - project_on_cone(x, mu)).squaredNorm();
+}
 
 }  // namespace grainbreak
