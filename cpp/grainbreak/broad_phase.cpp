@@ -56,18 +56,15 @@ void BroadPhase::build(const std::vector<Aabb>& boxes) {
   scratch_bucket_.reserve(total);
   std::vector<Entry> unsorted;
   unsorted.reserve(total);
-  int32_t c[3];
   for (int i = 0; i < n; ++i) {
     if (is_large_[i]) continue;
     cell_range(boxes[i], lo, hi);
-    for (c[0] = lo[0]; c[0] <= hi[0]; ++c[0])
-      for (c[1] = lo[1]; c[1] <= hi[1]; ++c[1])
-        for (c[2] = lo[2]; c[2] <= hi[2]; ++c[2]) {
-          const uint32_t b = bucket(c);
-          ++bucket_start_[b + 1];
-          scratch_bucket_.push_back(b);
-          unsorted.push_back(Entry{i, {c[0], c[1], c[2]}});
-        }
+    for_each_cell(lo, hi, [&](const int32_t c[3]) {
+      const uint32_t b = bucket(c);
+      ++bucket_start_[b + 1];
+      scratch_bucket_.push_back(b);
+      unsorted.push_back(Entry{i, {c[0], c[1], c[2]}});
+    });
   }
   for (uint32_t b = 0; b < num_buckets_; ++b) bucket_start_[b + 1] += bucket_start_[b];
   entries_.resize(total);

@@ -30,6 +30,14 @@ class BroadPhase {
     int32_t cell[3];
   };
   void build(const std::vector<Aabb>& boxes);
+  // Calls f(cell) for every cell of the range lo..hi (inclusive).
+  template <typename F>
+  static void for_each_cell(const int32_t lo[3], const int32_t hi[3], F f) {
+    int32_t c[3];
+    for (c[0] = lo[0]; c[0] <= hi[0]; ++c[0])
+      for (c[1] = lo[1]; c[1] <= hi[1]; ++c[1])
+        for (c[2] = lo[2]; c[2] <= hi[2]; ++c[2]) f(c);
+  }
   bool cell_range(const Aabb& b, int32_t lo[3], int32_t hi[3]) const;
   uint32_t bucket(const int32_t c[3]) const {
     const uint32_t h = uint32_t(c[0]) * 73856093u ^ uint32_t(c[1]) * 19349663u ^ uint32_t(c[2]) * 83492791u;
@@ -51,29 +59,25 @@ void BroadPhase::find_pairs(const std::vector<Aabb>& boxes, Skip skip, std::vect
   pairs.clear();
   build(boxes);
   const int n = int(boxes.size());
-  int32_t lo[3], hi[3], c[3];
+  int32_t lo[3], hi[3];
   for (int i = 0; i < n; ++i) {
     if (is_large_[i]) continue;
     cell_range(boxes[i], lo, hi);
-    for (c[0] = lo[0]; c[0] <= hi[0]; ++c[0])
-      for (c[1] = lo[1]; c[1] <= hi[1]; ++c[1])
-        for (c[2] = lo[2]; c[2] <= hi[2]; ++c[2]) {
-          const uint32_t b = bucket(c);
-          for (uint32_t e = bucket_start_[b]; e < bucket_start_[b + 1]; ++e) {
-            const Entry& en = entries_[e];
-            const int j = en.body;
-            if (j <= i || en.cell[0] != c[0] || en.cell[1] != c[1] || en.cell[2] != c[2]) continue;
-            if (!boxes[i].overlaps(boxes[j])) continue;
-            // Report only from the cell holding the lower corner of the two boxes' intersection.
-            const Aabb& a = boxes[i];
-            const Aabb& o = boxes[j];
-            const Vec3 corner = a.lo.cwiseMax(o.lo);
-            bool home = true;
-            for (int k = 0; k < 3 && home; ++k)
-              home = std::max(lo[k], int32_t(std::floor((corner[k] - origin_[k]) * inv_cell_))) == c[k];
-            if (home && !skip(i, j)) pairs.emplace_back(i, j);
-          }
-        }
+    for_each_cell(lo, hi, [&](const int32_t c[3]) {
+      const uint32_t b = bucket(c);
+      for (uint32_t e = bucket_start_[b]; e < bucket_start_[b + 1]; ++e) {
+        const Entry& en = entries_[e];
+        const int j = en.body;
+        if (j <= i || en.cell[0] != c[0] || en.cell[1] != c[1] || en.cell[2] != c[2]) continue;
+        if (!boxes[i].overlaps(boxes[j])) continue;
+        // Report only from the cell holding the lower corner of the two boxes' intersection.
+        const Vec3 corner = boxes[i].lo.cwiseMax(boxes[j].lo);
+        bool home = true;
+        for (int k = 0; k < 3 && home; ++k)
+          home = std::max(lo[k], int32_t(std::floor((corner[k] - origin_[k]) * inv_cell_))) == c[k];
+        if (home && !skip(i, j)) pairs.emplace_back(i, j);
+      }
+    });
   }
   // Large bodies against everything.
   for (int l : large_)

@@ -24,7 +24,7 @@ double nlgs_error(const std::vector<ContactRow>& rows, const std::vector<Vec6>& 
     // u is a difference of velocities that can be much larger than u itself (the bodies' point
     // speeds, the velocity a bond's shifted impulse carries): `carried` sums their sizes.
     Vec3 u = row.bias;
-    double point_speed = row.bias.norm() + row.shift * row.W.col(0).norm();
+    double point_speed = row.bias.norm() + row.shift * row.local.W.col(0).norm();
     if (row.a_moves) {
       const Vec3 ua = row.Ja * v[row.a];
       u += ua;
@@ -76,13 +76,13 @@ NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const
     for (ContactRow& row : rows) {
       // Local problem u = W r + q_loc with the other points' impulses frozen.
       const Vec3 u = local_velocity(row, v);
-      Vec3 qloc = u - row.W * row.r;
+      Vec3 qloc = u - row.local.W * row.r;
       Vec3 r;
       if (row.shift == 0) {
-        row.status = solve_local_coulomb(row.W, qloc, row.mu, r);
+        row.status = solve_local_coulomb(row.local, qloc, r, row.slip_rate);
       } else {
-        qloc -= row.shift * row.W.col(0);
-        row.status = solve_local_coulomb(row.W, qloc, row.mu, r);
+        qloc -= row.shift * row.local.W.col(0);
+        row.status = solve_local_coulomb(row.local, qloc, r, row.slip_rate);
         r[0] -= row.shift;
       }
       const Vec3 dr = r - row.r;

@@ -16,12 +16,13 @@ struct ContactRow {
   bool a_responds = false, b_responds = false;  // body velocity changes with impulses
   Mat36 Ja, Jb;               // local velocity Jacobians
   Mat63 Ga, Gb;               // M^-1 J^T: velocity change per unit local impulse
-  Mat3 W;                     // Delassus block of this point
+  LocalProblem local;         // Delassus block W of this point (local.W) and what its solve reuses
+  double slip_rate = 0;       // warm start of the slide solve
   // (max(0, gap)/h, 0, 0): an open gap may close within the step.
   Vec3 bias = Vec3::Zero();
   Vec3 q = Vec3::Zero();      // free local velocity, bias included
   Vec3 r = Vec3::Zero();      // impulse (n, t1, t2), warm-started
-  double mu = 0;              // friction (bond: c_t / c_n)
+  double mu = 0;              // friction (bond: c_t / c_n); set before local = make_local_problem(W, mu)
   double shift = 0;           // bond: c_n S h (tension it can carry, as an impulse); 0 for contacts
   ContactStatus status = ContactStatus::open;
 };

@@ -190,9 +190,9 @@ bool World::fill_row(ContactRow& row, int a, int b, const Mat3& C, const Vec3& p
   row.Ga.bottomRows<3>() = inv[a].angular * row.Ja.rightCols<3>().transpose();
   row.Gb.topRows<3>() = inv[b].linear.asDiagonal() * row.Jb.leftCols<3>().transpose();
   row.Gb.bottomRows<3>() = inv[b].angular * row.Jb.rightCols<3>().transpose();
-  row.W = row.Ja * row.Ga + row.Jb * row.Gb;
+  row.local.W = row.Ja * row.Ga + row.Jb * row.Gb;
   // A point whose normal no free motion can change carries no impulse.
-  if (!(row.W(0, 0) > 1e-300)) return false;
+  if (!(row.local.W(0, 0) > 1e-300)) return false;
   row.bias = Vec3(std::max(0.0, gap) / settings_.dt, 0, 0);
   row.q = row.Ja * velocities_[a] + row.Jb * velocities_[b] + row.bias;
   return true;
@@ -225,6 +225,7 @@ void World::assemble_bonds(const std::vector<Pose>& poses, const std::vector<Inv
       } else {
         row.mu = mu_broken;
       }
+      row.local = make_local_problem(row.local.W, row.mu);
       row.r = C.transpose() * bp.impulse;
       rows_.push_back(row);
       bond_rows_.emplace_back(int(k), int(p));
@@ -273,6 +274,7 @@ void World::assemble(const std::vector<Pose>& poses, const std::vector<InverseMa
       ContactRow row;
       if (!fill_row(row, a, b, C, mp.point, mp.gap, poses, inv)) continue;
       row.mu = mu;
+      row.local = make_local_problem(row.local.W, row.mu);
       if (shared) shared->push_back(int(records_.size()));
       // Warm start by feature identity from the last step's world impulse.
       const auto it = std::lower_bound(warm_.begin(), warm_.end(), std::make_pair(key, mp.feature_id),
