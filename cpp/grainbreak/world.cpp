@@ -351,7 +351,6 @@ const StepStats& World::step() {
   const double h = settings_.dt, theta = settings_.theta;
   const int n = num_bodies();
   const bool has_gravity = settings_.gravity.squaredNorm() > 0;
-  const auto t_start = Clock::now();
 
   // Free velocities (explicit external forces and gyroscopic term) and the configuration q_m.
   velocities_.resize(n);
@@ -465,7 +464,6 @@ const StepStats& World::step() {
   }
   time_ += h;
   ++step_count_;
-  (void)t_start;
   return stats_;
 }
 
