@@ -6,12 +6,11 @@
 
 namespace grainbreak {
 
-bool BroadPhase::cell_range(const Aabb& b, int32_t lo[3], int32_t hi[3]) const {
+void BroadPhase::cell_range(const Aabb& b, int32_t lo[3], int32_t hi[3]) const {
   for (int k = 0; k < 3; ++k) {
     lo[k] = int32_t(std::floor((b.lo[k] - origin_[k]) * inv_cell_));
     hi[k] = int32_t(std::floor((b.hi[k] - origin_[k]) * inv_cell_));
   }
-  return true;
 }
 
 void BroadPhase::build(const std::vector<Aabb>& boxes) {
@@ -54,8 +53,8 @@ void BroadPhase::build(const std::vector<Aabb>& boxes) {
   bucket_start_.assign(num_buckets_ + 1, 0);
   scratch_bucket_.clear();
   scratch_bucket_.reserve(total);
-  std::vector<Entry> unsorted;
-  unsorted.reserve(total);
+  unsorted_.clear();
+  unsorted_.reserve(total);
   for (int i = 0; i < n; ++i) {
     if (is_large_[i]) continue;
     cell_range(boxes[i], lo, hi);
@@ -63,13 +62,13 @@ void BroadPhase::build(const std::vector<Aabb>& boxes) {
       const uint32_t b = bucket(c);
       ++bucket_start_[b + 1];
       scratch_bucket_.push_back(b);
-      unsorted.push_back(Entry{i, {c[0], c[1], c[2]}});
+      unsorted_.push_back(Entry{i, {c[0], c[1], c[2]}});
     });
   }
   for (uint32_t b = 0; b < num_buckets_; ++b) bucket_start_[b + 1] += bucket_start_[b];
   entries_.resize(total);
-  std::vector<uint32_t> fill(bucket_start_.begin(), bucket_start_.end() - 1);
-  for (size_t e = 0; e < total; ++e) entries_[fill[scratch_bucket_[e]]++] = unsorted[e];
+  fill_.assign(bucket_start_.begin(), bucket_start_.end() - 1);
+  for (size_t e = 0; e < total; ++e) entries_[fill_[scratch_bucket_[e]]++] = unsorted_[e];
 }
 
 }  // namespace grainbreak

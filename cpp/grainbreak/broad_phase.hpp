@@ -38,7 +38,7 @@ class BroadPhase {
       for (c[1] = lo[1]; c[1] <= hi[1]; ++c[1])
         for (c[2] = lo[2]; c[2] <= hi[2]; ++c[2]) f(c);
   }
-  bool cell_range(const Aabb& b, int32_t lo[3], int32_t hi[3]) const;
+  void cell_range(const Aabb& b, int32_t lo[3], int32_t hi[3]) const;
   uint32_t bucket(const int32_t c[3]) const {
     const uint32_t h = uint32_t(c[0]) * 73856093u ^ uint32_t(c[1]) * 19349663u ^ uint32_t(c[2]) * 83492791u;
     return h & (num_buckets_ - 1);
@@ -51,7 +51,9 @@ class BroadPhase {
   std::vector<char> is_large_;
   std::vector<uint32_t> bucket_start_;  // num_buckets + 1
   std::vector<Entry> entries_;          // grouped by bucket
-  std::vector<uint32_t> scratch_bucket_;
+  std::vector<uint32_t> scratch_bucket_;  // bucket of each unsorted entry
+  std::vector<Entry> unsorted_;
+  std::vector<uint32_t> fill_;  // next free slot of each bucket
 };
 
 template <typename Skip>

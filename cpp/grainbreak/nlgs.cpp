@@ -7,17 +7,6 @@
 
 namespace grainbreak {
 
-namespace {
-
-inline Vec3 local_velocity(const ContactRow& row, const std::vector<Vec6>& v) {
-  Vec3 u = row.bias;
-  if (row.a_moves) u.noalias() += row.Ja * v[row.a];
-  if (row.b_moves) u.noalias() += row.Jb * v[row.b];
-  return u;
-}
-
-}  // namespace
-
 double nlgs_error(const std::vector<ContactRow>& rows, const std::vector<Vec6>& v, double tolerance, double* scale_out) {
   double sum = 0, qq = 0, rr = 0, uu = 0, carried = 0;
   for (const ContactRow& row : rows) {

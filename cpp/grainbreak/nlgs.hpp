@@ -27,6 +27,14 @@ struct ContactRow {
   ContactStatus status = ContactStatus::open;
 };
 
+// The point's local velocity u = Ja va + Jb vb + bias for body velocities v.
+inline Vec3 local_velocity(const ContactRow& row, const std::vector<Vec6>& v) {
+  Vec3 u = row.bias;
+  if (row.a_moves) u.noalias() += row.Ja * v[row.a];
+  if (row.b_moves) u.noalias() += row.Jb * v[row.b];
+  return u;
+}
+
 // Solver settings with their defaults.
 struct NlgsSettings {
   double tolerance = 1e-4;   // on the MODEL.md §6 error

@@ -91,6 +91,7 @@ int World::add_polyhedron(const std::vector<Vec3>& vertices, double density, con
     state.angular_velocity = angular_velocity;
   }
   models_.push_back(std::move(model));
+  default_alert_ = -1;
   states_.push_back(state);
   drives_.emplace_back();
   reactions_.push_back(Vec3::Zero());
@@ -131,13 +132,15 @@ void World::set_solver(double tolerance, int max_iterations) {
 
 double World::alert() const {
   if (settings_.alert >= 0) return settings_.alert;
+  if (default_alert_ >= 0) return default_alert_;
   // Default: 5% of the median bounding radius of the movable bodies.
   std::vector<double> radii;
   for (const BodyModel& m : models_)
     if (!m.fixed) radii.push_back(m.shape.bounding_radius);
   if (radii.empty()) return 0;
   std::nth_element(radii.begin(), radii.begin() + radii.size() / 2, radii.end());
-  return 0.05 * radii[radii.size() / 2];
+  default_alert_ = 0.05 * radii[radii.size() / 2];
+  return default_alert_;
 }
 
 void World::detect(const std::vector<Pose>& poses, double alert) {
@@ -428,9 +431,7 @@ const StepStats& World::step() {
     // (A point at its limit while the others still hold it has u = 0 and keeps its bond: a face
     // breaks at its total strength, however many points it is split into.)
     if (bp.intact && row.status != ContactStatus::stick) {
-      Vec3 u = row.bias;
-      if (row.a_moves) u += row.Ja * velocities_[row.a];
-      if (row.b_moves) u += row.Jb * velocities_[row.b];
+      const Vec3 u = local_velocity(row, velocities_);
       const double moving = row.status == ContactStatus::open ? u[0] : std::hypot(u[1], u[2]);
       if (!(moving > eta)) continue;
       bp.intact = false;

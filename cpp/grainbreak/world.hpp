@@ -121,6 +121,7 @@ class World {
   };
   std::vector<WarmEntry> warm_, warm_next_;
 
+  mutable double default_alert_ = -1;  // the default alert, computed once per set of bodies
   StepStats stats_;
   double time_ = 0;
   long step_count_ = 0;

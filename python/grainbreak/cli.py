@@ -18,12 +18,11 @@ def kinetic_energy(world):
     v = world.velocities
     w = world.angular_velocities
     energy = 0.5 * np.sum(world.masses * np.sum(v * v, axis=1))
+    orientations = world.orientations
     for i in range(world.num_bodies):
         if world.is_fixed(i):
             continue
-        q = world.orientations[i]
-        R = scenes.rotation_matrix(q)
-        w_body = R.T @ w[i]
+        w_body = scenes.rotation_matrix(orientations[i]).T @ w[i]
         energy += 0.5 * float(np.dot(world.inertia(i) * w_body, w_body))
     return energy
 

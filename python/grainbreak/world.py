@@ -59,17 +59,15 @@ class World(_core.World):
         """
         if bodies is None:
             bodies = np.array([i for i in range(self.num_bodies) if not self.is_fixed(i)], dtype=np.int64)
-        bodies = np.asarray(bodies, dtype=np.int64)
-        labels = self.fragment_labels()[bodies]
-        _, label = np.unique(labels, return_inverse=True)
-        volume = np.bincount(label, weights=self.volumes[bodies])
-        mass = np.bincount(label, weights=self.masses[bodies])
-        result = {"label": label, "bodies": bodies, "volume": volume, "mass": mass,
-                  "size": np.cbrt(6.0 * volume / np.pi)}
-        if sieve:
-            from .granulometry import sieve_size
+        from .granulometry import fragment_sizes
 
-            result["sieve_size"] = np.array([
-                sieve_size(np.concatenate([self.body_vertices(int(i)) for i in bodies[label == f]]), f"fragment {f}")
-                for f in range(len(volume))])
+        bodies = np.asarray(bodies, dtype=np.int64)
+        _, label = np.unique(self.fragment_labels()[bodies], return_inverse=True)
+        volumes = self.volumes[bodies]
+        size, mass = fragment_sizes(label, volumes, masses=self.masses[bodies])
+        result = {"label": label, "bodies": bodies, "volume": np.bincount(label, volumes), "mass": mass,
+                  "size": size}
+        if sieve:
+            result["sieve_size"], _ = fragment_sizes(label, volumes, measure="sieve",
+                                                     subgrain_points=[self.body_vertices(int(i)) for i in bodies])
         return result
