@@ -124,3 +124,33 @@ def test_slide_with_coupling_hand_checked():
     assert np.hypot(r[1], r[2]) == pytest.approx(mu * r[0], rel=1e-14)
     assert r[1] * u[2] - r[2] * u[1] == pytest.approx(0.0, abs=1e-14)
     assert r[1:] @ u[1:] < 0
+
+
+def test_slip_rate_lies_within_the_bounds_the_solver_starts_from():
+    """local_solver.cpp starts its slide iteration from bounds on every root s of the slide
+    equation (u_t = -s r_t): s <= |b|(1 + mu|g|)/(mu c) - lambda_min(sym A) and
+    s >= |b|(1 - mu|g|)/(mu c) - ||A||_F. Check them on the solutions, recomputed in numpy, including
+    non-symmetric W as in fclib."""
+    rng = np.random.default_rng(11)
+    checked = 0
+    for W, q, mu in cases(21, 4000):
+        if rng.random() < 0.5:
+            W = W + 0.02 * np.abs(W).max() * rng.standard_normal((3, 3))
+            if np.any(np.linalg.eigvalsh(0.5 * (W + W.T)) <= 0):
+                continue
+        r, status = _core.solve_local_coulomb(W, q, mu)
+        if status != SLIDE or mu == 0:
+            continue
+        u = W @ r + q
+        s = np.linalg.norm(u[1:]) / np.linalg.norm(r[1:])
+        A = W[1:, 1:] - np.outer(W[1:, 0], W[0, 1:]) / W[0, 0]
+        g = W[0, 1:] / W[0, 0]
+        c = -q[0] / W[0, 0]
+        b = q[1:] + W[1:, 0] * c
+        lambda_min = np.linalg.eigvalsh(0.5 * (A + A.T))[0]
+        nb, ng = np.linalg.norm(b), np.linalg.norm(g)
+        slack = 1e-9 * (s + np.abs(A).max())
+        assert s <= nb * (1 + mu * ng) / (mu * c) - lambda_min + slack
+        assert s >= nb * (1 - mu * ng) / (mu * c) - np.linalg.norm(A) - slack
+        checked += 1
+    assert checked > 1000

@@ -25,18 +25,44 @@ ContactStatus solve_local_coulomb(const Mat3& W, const Vec3& q, double mu, Vec3&
 struct LocalProblem {
   Mat3 W;
   Eigen::Matrix2d A;      // Schur complement W_tt - W_tn W_nt / W_nn
+  Eigen::Matrix2d A_inverse;  // A^-1 (the stick solve; only when regular)
   Eigen::Vector2d g;      // W_nt / W_nn
   Eigen::Vector2d Wtn;    // W_tn
   double Wnn = 0;
+  double inv_Wnn = 0;     // 1 / W_nn
   double mu = 0;
-  double inv_det_A = 0;   // 1 / det A (the stick solve, s = 0)
-  double A_max = 0;       // max |A_kl| (where the slip-rate bracket expands from)
+  double lambda_min = 0;  // smallest eigenvalue of A's symmetric part (bounds the slip rate)
+  double A_norm = 0;      // Frobenius norm of A, >= its largest singular value (bounds it too)
   bool regular = false;   // det A > 0 and tr A > 0 (else the degenerate branch)
 };
 
 LocalProblem make_local_problem(const Mat3& W, double mu);
 
-ContactStatus solve_local_coulomb(const LocalProblem& P, const Vec3& q, Vec3& r, double& slip_rate);
+// The closed-contact branches (frictionless, degenerate W, slide), out of line; called by the
+// inline solve below once open and stick are ruled out.
+ContactStatus solve_local_coulomb_closed(const LocalProblem& P, const Vec3& q, Vec3& r, double& slip_rate);
+
+// Open and stick (the frequent branches) inline, so that an NLGS sweep pays no call for them.
+inline ContactStatus solve_local_coulomb(const LocalProblem& P, const Vec3& q, Vec3& r, double& slip_rate) {
+  // Open: r = 0 leaves u = q with u_n >= 0.
+  if (q[0] >= 0) {
+    r.setZero();
+    return ContactStatus::open;
+  }
+  // Stick: u = 0 with r_n = c - g.r_t, r_t = -A^-1 b (b = q_t + W_tn c, c = -q_n / W_nn), admissible
+  // when r_n > 0 and |r_t| <= mu r_n. Precomputed inverses and the squared cone test keep
+  // divisions and square roots off this path.
+  if (P.regular && P.mu > 0) {
+    const double c = -q[0] * P.inv_Wnn;
+    const Eigen::Vector2d rt = -(P.A_inverse * (Eigen::Vector2d(q[1], q[2]) + P.Wtn * c));
+    const double rn = c - P.g.dot(rt);
+    if (rn > 0 && rt.squaredNorm() <= (P.mu * rn) * (P.mu * rn)) {
+      r = Vec3(rn, rt[0], rt[1]);
+      return ContactStatus::stick;
+    }
+  }
+  return solve_local_coulomb_closed(P, q, r, slip_rate);
+}
 
 // Projection onto the cone K = {|r_t| <= mu r_n}. Inline: the per-sweep error check calls it for
 // every contact.

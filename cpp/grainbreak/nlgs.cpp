@@ -7,6 +7,20 @@
 
 namespace grainbreak {
 
+Mat3 delassus_block(const ContactRow& row, const std::vector<InverseMass>& inv) {
+  // Each side: basis diag(m_lin) basis^T + arm I^-1 arm^T.
+  Mat3 W = Mat3::Zero();
+  if (row.a_responds) {
+    const InverseMass& m = inv[row.a];
+    W += row.basis * m.linear.asDiagonal() * row.basis.transpose() + row.arm_a * m.angular * row.arm_a.transpose();
+  }
+  if (row.b_responds) {
+    const InverseMass& m = inv[row.b];
+    W += row.basis * m.linear.asDiagonal() * row.basis.transpose() + row.arm_b * m.angular * row.arm_b.transpose();
+  }
+  return W;
+}
+
 double nlgs_error(const std::vector<ContactRow>& rows, const std::vector<Vec6>& v, double tolerance, double* scale_out) {
   double sum = 0, qq = 0, rr = 0, uu = 0, carried = 0;
   for (const ContactRow& row : rows) {
@@ -15,12 +29,12 @@ double nlgs_error(const std::vector<ContactRow>& rows, const std::vector<Vec6>& 
     Vec3 u = row.bias;
     double point_speed = row.bias.norm() + row.shift * row.local.W.col(0).norm();
     if (row.a_moves) {
-      const Vec3 ua = row.Ja * v[row.a];
+      const Vec3 ua = velocity_from_a(row, v[row.a]);
       u += ua;
       point_speed += ua.norm();
     }
     if (row.b_moves) {
-      const Vec3 ub = row.Jb * v[row.b];
+      const Vec3 ub = velocity_from_b(row, v[row.b]);
       u += ub;
       point_speed += ub.norm();
     }
@@ -44,14 +58,15 @@ double nlgs_error(const std::vector<ContactRow>& rows, const std::vector<Vec6>& 
   return scale > 0 ? std::sqrt(sum) / scale : 0.0;
 }
 
-NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const NlgsSettings& settings) {
+// How many rows ahead the sweep prefetches (a row is ~9 cache lines).
+constexpr std::size_t prefetch_ahead = 2;
+
+NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const std::vector<InverseMass>& inv,
+                      const NlgsSettings& settings) {
   NlgsResult result;
   if (rows.empty()) return result;
   // Warm start: the velocities start from the free ones plus the warm-start impulses' effect.
-  for (const ContactRow& row : rows) {
-    if (row.a_responds) v[row.a].noalias() += row.Ga * row.r;
-    if (row.b_responds) v[row.b].noalias() += row.Gb * row.r;
-  }
+  for (const ContactRow& row : rows) apply_impulse(row, row.r, inv, v);
   // At least one sweep (as Siconos' and LMGC90's NLGS): the error is relative to the largest of
   // |q|, |r|, |u|, so a stale warm start beside a wide-open gap (q_n = g/h) could pass unswept.
   result.error = INFINITY;
@@ -62,7 +77,13 @@ NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const
   int next_check = 1, last_check = 0;
   double last_error = INFINITY;
   while (result.error > settings.tolerance && result.iterations < settings.max_iterations) {
-    for (ContactRow& row : rows) {
+    for (std::size_t k = 0; k < rows.size(); ++k) {
+      ContactRow& row = rows[k];
+      // The rows stream through the cache once per sweep: ask for one a few rows ahead.
+      if (k + prefetch_ahead < rows.size()) {
+        const char* ahead = reinterpret_cast<const char*>(&rows[k + prefetch_ahead]);
+        for (std::size_t line = 0; line < sizeof(ContactRow); line += 64) __builtin_prefetch(ahead + line);
+      }
       // Local problem u = W r + q_loc with the other points' impulses frozen.
       const Vec3 u = local_velocity(row, v);
       Vec3 qloc = u - row.local.W * row.r;
@@ -76,8 +97,7 @@ NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const
       }
       const Vec3 dr = r - row.r;
       row.r = r;
-      if (row.a_responds) v[row.a].noalias() += row.Ga * dr;
-      if (row.b_responds) v[row.b].noalias() += row.Gb * dr;
+      apply_impulse(row, dr, inv, v);
     }
     ++result.iterations;
     if (result.iterations < next_check && result.iterations < settings.max_iterations) continue;

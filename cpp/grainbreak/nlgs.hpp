@@ -2,38 +2,72 @@
 #pragma once
 #include <vector>
 
+#include "grainbreak/body.hpp"
 #include "grainbreak/local_solver.hpp"
 
 namespace grainbreak {
 
-using Mat36 = Eigen::Matrix<double, 3, 6>;
-using Mat63 = Eigen::Matrix<double, 6, 3>;
-
-// One point of the step's problem: u = Ja va + Jb vb + bias (local frame n, t1, t2), v += G dr.
+// One point of the step's problem between bodies a and b, with its local frame (n, t1, t2) and
+// lever arms ra, rb from the centres of mass:
+//   u = basis (vb - va) + arm_b wb - arm_a wa + bias,
+// and a local impulse r acting as +basis^T r on b (torque arm_b^T r) and its opposite on a. The
+// body-side factors (inverse masses) live with the bodies, so a row keeps only what is its own:
+// about half the bytes of storing J and M^-1 J^T per side, which the sweep streams every pass.
 struct ContactRow {
   int a = -1, b = -1;         // bodies (A gets -impulse, B +impulse)
   bool a_moves = false, b_moves = false;        // body velocity may be non-zero
   bool a_responds = false, b_responds = false;  // body velocity changes with impulses
-  Mat36 Ja, Jb;               // local velocity Jacobians
-  Mat63 Ga, Gb;               // M^-1 J^T: velocity change per unit local impulse
+  ContactStatus status = ContactStatus::open;
+  Mat3 basis;                 // rows n, t1, t2 (world)
+  Mat3 arm_a, arm_b;          // rows ra x n, ra x t1, ra x t2 (and rb x ...)
   LocalProblem local;         // Delassus block W of this point (local.W) and what its solve reuses
   double slip_rate = 0;       // warm start of the slide solve
+  double mu = 0;              // friction (bond: c_t / c_n); set before local = make_local_problem(W, mu)
+  double shift = 0;           // bond: c_n S h (tension it can carry, as an impulse); 0 for contacts
   // (max(0, gap)/h, 0, 0): an open gap may close within the step.
   Vec3 bias = Vec3::Zero();
   Vec3 q = Vec3::Zero();      // free local velocity, bias included
   Vec3 r = Vec3::Zero();      // impulse (n, t1, t2), warm-started
-  double mu = 0;              // friction (bond: c_t / c_n); set before local = make_local_problem(W, mu)
-  double shift = 0;           // bond: c_n S h (tension it can carry, as an impulse); 0 for contacts
-  ContactStatus status = ContactStatus::open;
 };
 
-// The point's local velocity u = Ja va + Jb vb + bias for body velocities v.
+// Body a's and body b's parts of the point's local velocity.
+inline Vec3 velocity_from_a(const ContactRow& row, const Vec6& va) {
+  return -(row.basis * va.head<3>() + row.arm_a * va.tail<3>());
+}
+inline Vec3 velocity_from_b(const ContactRow& row, const Vec6& vb) {
+  return row.basis * vb.head<3>() + row.arm_b * vb.tail<3>();
+}
+
+// The point's local velocity u for body velocities v.
 inline Vec3 local_velocity(const ContactRow& row, const std::vector<Vec6>& v) {
   Vec3 u = row.bias;
-  if (row.a_moves) u.noalias() += row.Ja * v[row.a];
-  if (row.b_moves) u.noalias() += row.Jb * v[row.b];
+  if (row.a_moves) u += velocity_from_a(row, v[row.a]);
+  if (row.b_moves) u += velocity_from_b(row, v[row.b]);
   return u;
 }
+
+// The point's local impulse r as a world impulse on body b (body a gets its opposite).
+inline Vec3 world_impulse(const ContactRow& row, const Vec3& r) { return row.basis.transpose() * r; }
+
+// v += M^-1 J^T dr: the velocity change of both bodies under a local impulse change dr.
+[[gnu::always_inline]] inline void apply_impulse(const ContactRow& row, const Vec3& dr,
+                                                const std::vector<InverseMass>& inv,
+                                                std::vector<Vec6>& v) {
+  const Vec3 P = world_impulse(row, dr);
+  if (row.a_responds) {
+    const InverseMass& m = inv[row.a];
+    v[row.a].head<3>() -= m.linear.cwiseProduct(P);
+    v[row.a].tail<3>() -= m.angular * (row.arm_a.transpose() * dr);
+  }
+  if (row.b_responds) {
+    const InverseMass& m = inv[row.b];
+    v[row.b].head<3>() += m.linear.cwiseProduct(P);
+    v[row.b].tail<3>() += m.angular * (row.arm_b.transpose() * dr);
+  }
+}
+
+// The point's Delassus block W = J M^-1 J^T.
+Mat3 delassus_block(const ContactRow& row, const std::vector<InverseMass>& inv);
 
 // Solver settings with their defaults.
 struct NlgsSettings {
@@ -49,10 +83,10 @@ struct NlgsResult {
 };
 
 // Sweeps until the error is below tolerance. `velocities` (6 per body: linear, angular) enter as
-// the free velocities and leave as the end-of-step velocities (warm-start impulses r included).
-// Rows of fixed-fixed pairs must not be given.
+// the free velocities and leave as the end-of-step velocities (warm-start impulses r included);
+// `inverse_masses` has one entry per body. Rows of fixed-fixed pairs must not be given.
 NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& velocities,
-                      const NlgsSettings& settings);
+                      const std::vector<InverseMass>& inverse_masses, const NlgsSettings& settings);
 
 // MODEL.md §6 error of the current impulses and velocities (shifted variables on bond points);
 // `scale` receives the normalisation max(|q|, |r|, |u|), floored at the round-off of the carried

@@ -179,25 +179,20 @@ bool World::fill_row(ContactRow& row, int a, int b, const Mat3& C, const Vec3& p
   row.a = a;
   row.b = b;
   const Vec3 ra = point - poses[a].x, rb = point - poses[b].x;
+  row.basis = C.transpose();
   for (int i = 0; i < 3; ++i) {
-    row.Ja.block<1, 3>(i, 0) = -C.col(i).transpose();
-    row.Ja.block<1, 3>(i, 3) = -ra.cross(C.col(i)).transpose();
-    row.Jb.block<1, 3>(i, 0) = C.col(i).transpose();
-    row.Jb.block<1, 3>(i, 3) = rb.cross(C.col(i)).transpose();
+    row.arm_a.row(i) = ra.cross(C.col(i)).transpose();
+    row.arm_b.row(i) = rb.cross(C.col(i)).transpose();
   }
   row.a_moves = !models_[a].fixed;
   row.b_moves = !models_[b].fixed;
   row.a_responds = inv[a].responds();
   row.b_responds = inv[b].responds();
-  row.Ga.topRows<3>() = inv[a].linear.asDiagonal() * row.Ja.leftCols<3>().transpose();
-  row.Ga.bottomRows<3>() = inv[a].angular * row.Ja.rightCols<3>().transpose();
-  row.Gb.topRows<3>() = inv[b].linear.asDiagonal() * row.Jb.leftCols<3>().transpose();
-  row.Gb.bottomRows<3>() = inv[b].angular * row.Jb.rightCols<3>().transpose();
-  row.local.W = row.Ja * row.Ga + row.Jb * row.Gb;
+  row.local.W = delassus_block(row, inv);
   // A point whose normal no free motion can change carries no impulse.
   if (!(row.local.W(0, 0) > 1e-300)) return false;
   row.bias = Vec3(std::max(0.0, gap) / settings_.dt, 0, 0);
-  row.q = row.Ja * velocities_[a] + row.Jb * velocities_[b] + row.bias;
+  row.q = local_velocity(row, velocities_);
   return true;
 }
 
@@ -394,7 +389,7 @@ const StepStats& World::step() {
 
   // NLGS.
   const auto t_solve = Clock::now();
-  const NlgsResult res = solve_nlgs(rows_, velocities_, settings_.solver);
+  const NlgsResult res = solve_nlgs(rows_, velocities_, inv, settings_.solver);
   stats_.solver_seconds = seconds_since(t_solve);
   stats_.iterations = res.iterations;
   stats_.error = res.error;
@@ -421,7 +416,7 @@ const StepStats& World::step() {
     const ContactRow& row = rows_[k];
     Bond& bond = bonds_[bond_rows_[k].first];
     BondPoint& bp = bond.points[bond_rows_[k].second];
-    const Vec3 P = row.Jb.leftCols<3>().transpose() * row.r;  // the frame's columns are Jb's linear rows
+    const Vec3 P = world_impulse(row, row.r);
     bp.impulse = P;
     bp.status = row.status;
     reactions_[row.b] += P / h;
