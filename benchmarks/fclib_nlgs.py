@@ -3,9 +3,10 @@
     .venv/bin/python benchmarks/fclib_nlgs.py [--tolerances 1e-4 1e-8] [--max-sweeps 100000]
                                               [--repeats 3] [--no-siconos] [--fclib DIR]
 
-For each problem and tolerance: contacts, sweeps, seconds (median of --repeats runs), us per
+For each problem and tolerance: contacts, sweeps, seconds (median of at least --repeats runs), us per
 sweep, ns per contact update and final error (recomputed with grainbreak's independent numpy
-measure), ours and, when Debian's /usr/bin/python3 can import siconos, Siconos' fc3d_nsgs with its
+measure; short solves are repeated until they fill 0.05 s, so that microsecond solves get stable
+medians too), ours and, when Debian's /usr/bin/python3 can import siconos, Siconos' fc3d_nsgs with its
 default options (same tolerance and sweep cap, from r = 0) run in the same invocation through
 benchmarks/siconos_nsgs.py (see its docstring for how Siconos decides to stop and why the
 comparison is fair). Ratios: sweeps ours/theirs (target <= 1) and time per sweep theirs/ours
@@ -73,18 +74,35 @@ def siconos_available() -> bool:
         return False
 
 
-def run_ours(p: FrictionProblem, tol: float, cap: int, repeats: int) -> dict:
-    walls, cores = [], []
-    for _ in range(repeats):
+MIN_SECONDS = 0.05  # as benchmarks/siconos_nsgs.py: short solves repeat until they fill this
+MAX_RUNS = 2000
+
+
+def timed_runs(call, repeats: int) -> list:
+    """Wall times of call(): `repeats` runs, or as many as fill MIN_SECONDS (at most MAX_RUNS)."""
+    walls = []
+    runs = repeats
+    while len(walls) < runs:
         t0 = time.perf_counter()
-        r, u, info = p.solve(tolerance=tol, max_iterations=cap)
+        call()
         walls.append(time.perf_counter() - t0)
+        if len(walls) == 1:
+            runs = max(repeats, min(MAX_RUNS, int(MIN_SECONDS / max(walls[0], 1e-9))))
+    return walls
+
+
+def run_ours(p: FrictionProblem, tol: float, cap: int, repeats: int) -> dict:
+    cores, last = [], {}
+
+    def solve():
+        last["r"], _, info = p.solve(tolerance=tol, max_iterations=cap)
+        last["info"] = info
         cores.append(info["seconds"])
-    setup = []
-    for _ in range(repeats):  # the same call with no sweep: input checks, set-up, one error evaluation
-        t0 = time.perf_counter()
-        p.solve(tolerance=tol, max_iterations=0)
-        setup.append(time.perf_counter() - t0)
+
+    walls = timed_runs(solve, repeats)
+    # the same call with no sweep: input checks, set-up, one error evaluation
+    setup = timed_runs(lambda: p.solve(tolerance=tol, max_iterations=0), repeats)
+    info, r = last["info"], last["r"]
     return {"sweeps": info["iterations"], "converged": info["converged"], "seconds": statistics.median(walls),
             "setup_seconds": statistics.median(setup),
             "core_seconds": statistics.median(cores), "error": frictional_error(p.W, p.q, p.mu, r),
@@ -98,7 +116,7 @@ def run_siconos(problems, tol: float, cap: int, repeats: int, tmp: Path) -> dict
         if not path.exists():
             write_siconos_dat(p, path)
         files.append(str(path))
-    def call(max_sweeps):
+    def call(max_sweeps):  # (siconos_nsgs.py repeats short solves the same way as timed_runs)
         out = subprocess.run([SICONOS_PYTHON, str(HERE / "siconos_nsgs.py"), repr(tol), str(max_sweeps),
                               str(repeats), *files], capture_output=True, text=True, check=True,
                              env=dict(os.environ))
@@ -161,7 +179,7 @@ def main(argv=None) -> int:
 
     header = (f"{'problem':24s} {'nc':>4s} {'tol':>6s} | {'sweeps':>6s} {'us/sw':>8s} {'ns/c':>6s} {'error':>8s} |"
               f" {'NSGS':>6s} {'us/sw':>8s} {'ns/c':>6s} {'error':>8s} | {'sw o/s':>6s} {'t/sw s/o':>8s}")
-    print(f"machine: {machine}; median of {args.repeats} runs; max {args.max_sweeps} sweeps; '*' = not converged")
+    print(f"machine: {machine}; median of >= {args.repeats} runs (short solves: as many as fill {MIN_SECONDS} s); max {args.max_sweeps} sweeps; '*' = not converged")
     print(header)
     print("-" * len(header))
     for row in rows:

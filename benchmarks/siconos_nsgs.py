@@ -46,7 +46,7 @@ exact recomputation before stopping), so that both times per sweep include their
 of deciding when to stop, and (c) reports sweeps and times as they come.
 
 Output: one JSON object {"siconos_version": ..., "results": [{file, contacts, iterations, info,
-residual, seconds (median over REPEATS runs), seconds_all, r}]}.
+residual, seconds (median over REPEATS runs, more for short solves: as many as fill 0.05 s, at most 2000), seconds_all, r}]}.
 """
 import json
 import statistics
@@ -57,13 +57,18 @@ import numpy as np
 import siconos.numerics as sn
 
 
+MIN_SECONDS = 0.05  # a problem's runs fill at least this (or MAX_RUNS runs), for stable medians
+MAX_RUNS = 2000
+
+
 def solve(path, tolerance, max_sweeps, repeats):
     problem = sn.frictionContact_new_from_filename(path)
     if problem is None:
         raise RuntimeError(f"Siconos could not read {path}")
     n = 3 * problem.numberOfContacts
     times = []
-    for _ in range(repeats):
+    runs = repeats
+    while len(times) < runs:
         options = sn.SolverOptions(sn.SICONOS_FRICTION_3D_NSGS)
         options.dparam[sn.SICONOS_DPARAM_TOL] = tolerance
         options.iparam[sn.SICONOS_IPARAM_MAX_ITER] = max_sweeps
@@ -72,6 +77,8 @@ def solve(path, tolerance, max_sweeps, repeats):
         t0 = time.perf_counter()
         info = sn.fc3d_driver(problem, r, u, options)
         times.append(time.perf_counter() - t0)
+        if len(times) == 1:  # short solves are repeated until they fill MIN_SECONDS
+            runs = max(repeats, min(MAX_RUNS, int(MIN_SECONDS / max(times[0], 1e-9))))
     return {
         "file": path,
         "contacts": int(problem.numberOfContacts),

@@ -209,10 +209,14 @@ SolveInfo solve_nlgs(const FrictionProblemData& p, std::vector<double>& r, doubl
   fresh_velocity(p, r, u4);
   info.error = error_from(p, r, u4, norm_q2);
   bool fresh = true;
+  const int* const col_ptr = B.col_ptr.data();
+  const int* const row_block = B.row_block.data();
+  const double* const block_values = B.values.data();
+  double* const u = u4.data();
   while (!(info.error <= tolerance) && info.iterations < max_iterations) {
     for (int i = 0; i < nc; ++i) {
       double* ri = &r[3 * i];
-      double* ui = &u4[4 * i];
+      double* ui = u + 4 * std::size_t(i);
       const Vec3 rold(ri[0], ri[1], ri[2]);
       const LocalProblem& P = local[i];
       const Vec3 qloc = Vec3(ui[0], ui[1], ui[2]) - P.W * rold;
@@ -224,8 +228,9 @@ SolveInfo solve_nlgs(const FrictionProblemData& p, std::vector<double>& r, doubl
       ri[0] = rnew[0];
       ri[1] = rnew[1];
       ri[2] = rnew[2];
-      for (int b = B.col_ptr[i]; b < B.col_ptr[i + 1]; ++b)
-        add_block_times(&B.values[12 * std::size_t(b)], d0, d1, d2, &u4[4 * std::size_t(B.row_block[b])]);
+      const int end = col_ptr[i + 1];  // (locals: stores to u must not make the loop re-read B)
+      for (int b = col_ptr[i]; b < end; ++b)
+        add_block_times(block_values + 12 * std::size_t(b), d0, d1, d2, u + 4 * std::size_t(row_block[b]));
     }
     ++info.iterations;
     fresh = info.iterations % refresh == 0;
