@@ -10,9 +10,11 @@ medians too), ours and, when Debian's /usr/bin/python3 can import siconos, Sicon
 default options (same tolerance and sweep cap, from r = 0) run in the same invocation through
 benchmarks/siconos_nsgs.py (see its docstring for how Siconos decides to stop and why the
 comparison is fair). Ratios: sweeps ours/theirs (target <= 1) and time per sweep theirs/ours
-(target >= 5). Times of both are wall times of one solve call as seen from Python (so both include
-their own setup and input checks); time per sweep is (that time - the time of the same call with 0
-sweeps) / sweeps, so fixed costs (input checks, set-up, Python call) do not count as sweeps.
+(target >= 5). Times of both are wall times of one solve call as seen from Python, on a problem
+read once (Siconos: frictionContact_new_from_filename; ours: a FrictionProblem, which validates
+and prepares its C++ problem at its first solve and keeps it, so the first of the timed runs pays
+for that and the median does not); time per sweep is (that time - the time of the same call with
+0 sweeps) / sweeps, so fixed costs (set-up of the solve, Python call) do not count as sweeps.
 Ours in C++ alone (sweeps + error checks) is reported too.
 Writes benchmarks/results/<machine>/fclib_nlgs.csv.
 """

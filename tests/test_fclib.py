@@ -237,18 +237,18 @@ def test_core_rejects_bad_arrays_directly():
     bad_q = q.copy()
     bad_q[5] = np.nan
     with pytest.raises(ValueError, match=r"q\[5\]"):
-        _core.solve_frictional_problem(S.row_ptr, S.col_index, S.values, bad_q, mu, 1e-8, 10)
+        _core.PreparedFrictionProblem(S.row_ptr, S.col_index, S.values, bad_q, mu)
     with pytest.raises(ValueError, match=r"mu\[0\]"):
-        _core.solve_frictional_problem(S.row_ptr, S.col_index, S.values, q, -mu, 1e-8, 10)
+        _core.PreparedFrictionProblem(S.row_ptr, S.col_index, S.values, q, -mu)
     bad_W = W.copy()
     bad_W[6:9, 6:9] = -np.eye(3)
     B = CSRMatrix.from_dense(bad_W)
     with pytest.raises(ValueError, match="contact 2 is not positive definite"):
-        _core.solve_frictional_problem(B.row_ptr, B.col_index, B.values, q, mu, 1e-8, 10)
+        _core.PreparedFrictionProblem(B.row_ptr, B.col_index, B.values, q, mu)
     bad_col = S.col_index.copy()
     bad_col[3] = 99
     with pytest.raises(ValueError, match="column index 99"):
-        _core.solve_frictional_problem(S.row_ptr, bad_col, S.values, q, mu, 1e-8, 10)
+        _core.PreparedFrictionProblem(S.row_ptr, bad_col, S.values, q, mu)
 
 
 # ---------------------------------------------------------------- the real problems
@@ -303,6 +303,9 @@ def test_warm_start_from_a_solution_needs_no_sweep():
     assert info["converged"]
     r2, _, info2 = p.solve(1e-6, 5000, r0=r)
     assert info2["iterations"] == 0 and np.array_equal(r, r2)
+    # the problem is prepared once and reused: a repeated cold solve is the same solve
+    r3, _, info3 = p.solve(1e-6, 5000)
+    assert info3["iterations"] == info["iterations"] and np.array_equal(r, r3)
 
 
 def test_package_exports():

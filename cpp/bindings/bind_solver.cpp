@@ -31,7 +31,6 @@ FrictionProblemData make_problem(py::array_t<int, py::array::c_style | py::array
   p.values = to_vector(values);
   p.q = to_vector(q);
   p.mu = to_vector(mu);
-  validate(p);
   return p;
 }
 
@@ -49,34 +48,39 @@ void bind_solver(py::module_& m) {
       "Exact solution r of one 3x3 Signorini-Coulomb problem u = W r + q; returns (r, status) "
       "with status 0 open, 1 stick, 2 slide.");
 
-  m.def(
-      "solve_frictional_problem",
-      [](py::array_t<int, py::array::c_style | py::array::forcecast> row_ptr,
-         py::array_t<int, py::array::c_style | py::array::forcecast> col_index,
-         py::array_t<double, py::array::c_style | py::array::forcecast> values,
-         py::array_t<double, py::array::c_style | py::array::forcecast> q,
-         py::array_t<double, py::array::c_style | py::array::forcecast> mu, double tolerance,
-         int max_iterations, py::object r0) {
-        const FrictionProblemData p = make_problem(row_ptr, col_index, values, q, mu);
-        std::vector<double> r;
-        if (!r0.is_none()) r = to_vector(py::array_t<double, py::array::c_style | py::array::forcecast>(r0));
-        SolveInfo info;
-        {
-          py::gil_scoped_release release;
-          info = solve_nlgs(p, r, tolerance, max_iterations);
-        }
-        const std::vector<double> u = velocity(p, r);
-        py::dict d;
-        d["error"] = info.error;
-        d["iterations"] = info.iterations;
-        d["converged"] = info.converged;
-        d["seconds"] = info.seconds;
-        return py::make_tuple(py::array_t<double>(r.size(), r.data()),
-                              py::array_t<double>(u.size(), u.data()), d);
-      },
-      py::arg("row_ptr"), py::arg("col_index"), py::arg("values"), py::arg("q"), py::arg("mu"),
-      py::arg("tolerance"), py::arg("max_iterations"), py::arg("r0") = py::none(),
-      "NLGS on u = W r + q with W in CSR form; returns (r, u, info).");
+  py::class_<PreparedProblem>(m, "PreparedFrictionProblem",
+                              "A validated problem u = W r + q (W in CSR form) with what NLGS computes "
+                              "from it once (local problems, W by 3x3 block columns).")
+      .def(py::init([](py::array_t<int, py::array::c_style | py::array::forcecast> row_ptr,
+                       py::array_t<int, py::array::c_style | py::array::forcecast> col_index,
+                       py::array_t<double, py::array::c_style | py::array::forcecast> values,
+                       py::array_t<double, py::array::c_style | py::array::forcecast> q,
+                       py::array_t<double, py::array::c_style | py::array::forcecast> mu) {
+             return prepare(make_problem(row_ptr, col_index, values, q, mu));
+           }),
+           py::arg("row_ptr"), py::arg("col_index"), py::arg("values"), py::arg("q"), py::arg("mu"))
+      .def_property_readonly("contacts", [](const PreparedProblem& P) { return P.data.contacts; })
+      .def(
+          "solve",
+          [](const PreparedProblem& P, double tolerance, int max_iterations, py::object r0) {
+            std::vector<double> r;
+            if (!r0.is_none()) r = to_vector(py::array_t<double, py::array::c_style | py::array::forcecast>(r0));
+            SolveInfo info;
+            {
+              py::gil_scoped_release release;
+              info = solve_nlgs(P, r, tolerance, max_iterations);
+            }
+            const std::vector<double> u = velocity(P.data, r);
+            py::dict d;
+            d["error"] = info.error;
+            d["iterations"] = info.iterations;
+            d["converged"] = info.converged;
+            d["seconds"] = info.seconds;
+            return py::make_tuple(py::array_t<double>(r.size(), r.data()),
+                                  py::array_t<double>(u.size(), u.data()), d);
+          },
+          py::arg("tolerance"), py::arg("max_iterations"), py::arg("r0") = py::none(),
+          "NLGS from r0 (default 0); returns (r, u, info).");
 
   m.def(
       "frictional_error",
@@ -87,6 +91,7 @@ void bind_solver(py::module_& m) {
          py::array_t<double, py::array::c_style | py::array::forcecast> mu,
          py::array_t<double, py::array::c_style | py::array::forcecast> r) {
         const FrictionProblemData p = make_problem(row_ptr, col_index, values, q, mu);
+        validate(p);
         if (long(r.size()) != 3L * p.contacts) throw InputError("frictional_error: r has wrong length");
         return frictional_error(p, to_vector(r));
       },

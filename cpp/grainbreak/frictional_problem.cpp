@@ -100,14 +100,6 @@ double frictional_error(const FrictionProblemData& p, const std::vector<double>&
 
 namespace {
 
-// W split in 3x3 blocks, stored by block columns: column block j holds W_ij for every row block i
-// with a nonzero, as 4x3 column-major (4th row 0) so that u_i += W_ij d is three 4-wide FMAs.
-struct BlockColumns {
-  std::vector<int> col_ptr;    // contacts + 1
-  std::vector<int> row_block;  // blocks
-  std::vector<double> values;  // 12 per block
-};
-
 BlockColumns block_columns(const FrictionProblemData& p) {
   // O(nnz), no sorting: slot[j] maps column block j to its block in the current row block.
   const int nc = p.contacts;
@@ -183,20 +175,34 @@ double error_from(const FrictionProblemData& p, const std::vector<double>& r, co
 
 }  // namespace
 
-SolveInfo solve_nlgs(const FrictionProblemData& p, std::vector<double>& r, double tolerance,
+PreparedProblem prepare(FrictionProblemData problem) {
+  validate(problem);
+  PreparedProblem P;
+  P.data = std::move(problem);
+  const FrictionProblemData& p = P.data;
+  // Everything of the local solves that does not change between sweeps (W_ii, its Schur
+  // complement, ...).
+  P.local.resize(p.contacts);
+  for (int i = 0; i < p.contacts; ++i) P.local[i] = make_local_problem(diagonal_block(p, i), p.mu[i]);
+  P.blocks = block_columns(p);
+  for (double v : p.q) P.norm_q2 += v * v;
+  return P;
+}
+
+SolveInfo solve_nlgs(const FrictionProblemData& p, std::vector<double>& r, double tolerance, int max_iterations) {
+  return solve_nlgs(prepare(p), r, tolerance, max_iterations);
+}
+
+SolveInfo solve_nlgs(const PreparedProblem& prepared, std::vector<double>& r, double tolerance,
                      int max_iterations) {
-  validate(p);
+  const FrictionProblemData& p = prepared.data;
+  const std::vector<LocalProblem>& local = prepared.local;
+  const BlockColumns& B = prepared.blocks;
+  const double norm_q2 = prepared.norm_q2;
   const int nc = p.contacts;
   if (long(r.size()) != 3L * nc) r.assign(3 * nc, 0.0);
   for (std::size_t k = 0; k < r.size(); ++k)
     if (!std::isfinite(r[k])) throw InputError("frictional problem: r0[" + std::to_string(k) + "] is not finite");
-  // Everything of the local solves that does not change between sweeps (W_ii, its Schur
-  // complement, ...), once per solve.
-  std::vector<LocalProblem> local(nc);
-  for (int i = 0; i < nc; ++i) local[i] = make_local_problem(diagonal_block(p, i), p.mu[i]);
-  const BlockColumns B = block_columns(p);
-  double norm_q2 = 0;
-  for (double v : p.q) norm_q2 += v * v;
 
   // u = W r + q is kept up to date: each local update d = r_i' - r_i adds column block i times d
   // (the same work as Siconos' row-block product), so the full error costs O(n) per sweep. Round-off

@@ -2,6 +2,7 @@
 #pragma once
 #include <vector>
 
+#include "grainbreak/local_solver.hpp"
 #include "grainbreak/types.hpp"
 
 namespace grainbreak {
@@ -32,7 +33,30 @@ std::vector<double> velocity(const FrictionProblemData& problem, const std::vect
 // Relative error of MODEL.md §6 for given r (u recomputed as W r + q).
 double frictional_error(const FrictionProblemData& problem, const std::vector<double>& r);
 
+// W split in 3x3 blocks, stored by block columns: column block j holds W_ij for every row block i
+// with a nonzero, as 4x3 column-major (4th row 0) so that u_i += W_ij d is three 4-wide FMAs.
+struct BlockColumns {
+  std::vector<int> col_ptr;    // contacts + 1
+  std::vector<int> row_block;  // blocks
+  std::vector<double> values;  // 12 per block
+};
+
+// A validated problem with what NLGS computes from it once (the local problems, W by block
+// columns, |q|^2), so that repeated solves of one problem pay for it once.
+struct PreparedProblem {
+  FrictionProblemData data;
+  std::vector<LocalProblem> local;  // contacts
+  BlockColumns blocks;
+  double norm_q2 = 0;
+};
+
+// Validates (InputError naming the culprit) and precomputes.
+PreparedProblem prepare(FrictionProblemData problem);
+
 // Nonlinear Gauss-Seidel with the exact local solver; r is the initial guess and the result.
+SolveInfo solve_nlgs(const PreparedProblem& problem, std::vector<double>& r, double tolerance, int max_iterations);
+
+// The same on an unprepared problem (prepares it first).
 SolveInfo solve_nlgs(const FrictionProblemData& problem, std::vector<double>& r, double tolerance,
                      int max_iterations);
 

@@ -6,7 +6,20 @@ from __future__ import annotations
 import numpy
 import numpy.typing
 import typing
-__all__: list[str] = ['ConvergenceWarning', 'World', 'broad_phase_pairs', 'collide', 'convex_hull', 'convex_shape', 'frictional_error', 'mass_properties', 'reference_distance', 'reference_intersection', 'solve_frictional_problem', 'solve_local_coulomb']
+__all__: list[str] = ['ConvergenceWarning', 'PreparedFrictionProblem', 'World', 'broad_phase_pairs', 'collide', 'convex_hull', 'convex_shape', 'frictional_error', 'mass_properties', 'reference_distance', 'reference_intersection', 'solve_local_coulomb']
+class PreparedFrictionProblem:
+    """
+    A validated problem u = W r + q (W in CSR form) with what NLGS computes from it once (local problems, W by 3x3 block columns).
+    """
+    def __init__(self, row_ptr: typing.Annotated[numpy.typing.ArrayLike, numpy.int32], col_index: typing.Annotated[numpy.typing.ArrayLike, numpy.int32], values: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], q: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], mu: typing.Annotated[numpy.typing.ArrayLike, numpy.float64]) -> None:
+        ...
+    def solve(self, tolerance: typing.SupportsFloat | typing.SupportsIndex, max_iterations: typing.SupportsInt | typing.SupportsIndex, r0: typing.Any = None) -> tuple[numpy.typing.NDArray[numpy.float64], numpy.typing.NDArray[numpy.float64], dict]:
+        """
+        NLGS from r0 (default 0); returns (r, u, info).
+        """
+    @property
+    def contacts(self) -> int:
+        ...
 class ConvergenceWarning(RuntimeWarning):
     pass
 class World:
@@ -156,10 +169,6 @@ def reference_distance(points_a: typing.Annotated[numpy.typing.NDArray[numpy.flo
 def reference_intersection(points_a: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 3]", "flags.c_contiguous"], points_b: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 3]", "flags.c_contiguous"]) -> dict:
     """
     Exact (CGAL) intersection of the convex hulls of two #P by 3 point sets: dict with solid (positive volume), vertices (#K,3 corners), volume, normals (#P,3) and offsets (#P) of its facets (n.x <= offset inside). For tests and benchmarks.
-    """
-def solve_frictional_problem(row_ptr: typing.Annotated[numpy.typing.ArrayLike, numpy.int32], col_index: typing.Annotated[numpy.typing.ArrayLike, numpy.int32], values: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], q: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], mu: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], tolerance: typing.SupportsFloat | typing.SupportsIndex, max_iterations: typing.SupportsInt | typing.SupportsIndex, r0: typing.Any = None) -> tuple[numpy.typing.NDArray[numpy.float64], numpy.typing.NDArray[numpy.float64], dict]:
-    """
-    NLGS on u = W r + q with W in CSR form; returns (r, u, info).
     """
 def solve_local_coulomb(W: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 3]"], q: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], mu: typing.SupportsFloat | typing.SupportsIndex) -> tuple[typing.Annotated[numpy.typing.NDArray[numpy.float64], "[3, 1]"], int]:
     """

@@ -192,6 +192,7 @@ class FrictionProblem:
         self.mu = mu
         self.contacts = int(n)
         self.name = name
+        self._prepared = None
         for i, block in enumerate(self.diagonal_blocks()):
             if not (block[0, 0] > 0 and np.all(np.linalg.eigvalsh(0.5 * (block + block.T)) > 0)):
                 raise ValueError(f"{where}W's diagonal block of contact {i} is not positive definite")
@@ -336,9 +337,10 @@ class FrictionProblem:
                 raise ValueError(f"r0 has {r0.size} entries, expected {3 * self.contacts}")
             if not np.all(np.isfinite(r0)):
                 raise ValueError(f"r0[{int(np.flatnonzero(~np.isfinite(r0))[0])}] is not finite")
-        return _core.solve_frictional_problem(self.W.row_ptr, self.W.col_index, self.W.values,
-                                              self.q, self.mu, float(tolerance),
-                                              int(max_iterations), r0)
+        if self._prepared is None:  # validated and precomputed in C++ once, on the first solve
+            self._prepared = _core.PreparedFrictionProblem(self.W.row_ptr, self.W.col_index, self.W.values,
+                                                           self.q, self.mu)
+        return self._prepared.solve(float(tolerance), int(max_iterations), r0)
 
     def __repr__(self) -> str:
         label = f" {self.name!r}" if self.name else ""
