@@ -15,7 +15,8 @@ read once (Siconos: frictionContact_new_from_filename; ours: a FrictionProblem, 
 and prepares its C++ problem at its first solve and keeps it, so the first of the timed runs pays
 for that and the median does not); time per sweep is (that time - the time of the same call with
 0 sweeps) / sweeps, so fixed costs (set-up of the solve, Python call) do not count as sweeps.
-Ours in C++ alone (sweeps + error checks) is reported too.
+Ours in C++ alone (sweeps + error checks) is reported too, and the ratio of whole-call times
+(t s/o). A time per sweep below the noise of the two medians prints as nan.
 Writes benchmarks/results/<machine>/fclib_nlgs.csv.
 """
 import os
@@ -167,7 +168,9 @@ def main(argv=None) -> int:
                     if res is None:
                         continue
                     # time per sweep: the run less the same call with no sweep (fixed costs)
-                    per_sweep = max(res["seconds"] - res["setup_seconds"], 0.0) / max(res["sweeps"], 1)
+                    # (NaN when the sweeps take less than the two medians' noise: not resolved)
+                    swept = res["seconds"] - res["setup_seconds"]
+                    per_sweep = swept / max(res["sweeps"], 1) if swept > 0 else float("nan")
                     row.update({f"{who}_sweeps": res["sweeps"], f"{who}_converged": res["converged"],
                                 f"{who}_seconds": res["seconds"], f"{who}_setup_seconds": res["setup_seconds"],
                                 f"{who}_us_per_sweep": 1e6 * per_sweep,
@@ -177,10 +180,11 @@ def main(argv=None) -> int:
                 if name in theirs:
                     row["sweeps_ours_over_siconos"] = ours["sweeps"] / max(theirs[name]["sweeps"], 1)
                     row["time_per_sweep_siconos_over_ours"] = row["siconos_us_per_sweep"] / row["ours_us_per_sweep"]
+                    row["time_siconos_over_ours"] = theirs[name]["seconds"] / ours["seconds"]
                 rows.append(row)
 
     header = (f"{'problem':24s} {'nc':>4s} {'tol':>6s} | {'sweeps':>6s} {'us/sw':>8s} {'ns/c':>6s} {'error':>8s} |"
-              f" {'NSGS':>6s} {'us/sw':>8s} {'ns/c':>6s} {'error':>8s} | {'sw o/s':>6s} {'t/sw s/o':>8s}")
+              f" {'NSGS':>6s} {'us/sw':>8s} {'ns/c':>6s} {'error':>8s} | {'sw o/s':>6s} {'t/sw s/o':>8s} {'t s/o':>6s}")
     print(f"machine: {machine}; median of >= {args.repeats} runs (short solves: as many as fill {MIN_SECONDS} s); max {args.max_sweeps} sweeps; '*' = not converged")
     print(header)
     print("-" * len(header))
@@ -191,7 +195,8 @@ def main(argv=None) -> int:
         if "siconos_sweeps" in row:
             line += (f" {row['siconos_sweeps']:5d}{' ' if row['siconos_converged'] else '*'} "
                      f"{row['siconos_us_per_sweep']:8.2f} {row['siconos_ns_per_contact']:6.0f} {row['siconos_error']:8.1e} |"
-                     f" {row['sweeps_ours_over_siconos']:6.2f} {row['time_per_sweep_siconos_over_ours']:8.2f}")
+                     f" {row['sweeps_ours_over_siconos']:6.2f} {row['time_per_sweep_siconos_over_ours']:8.2f}"
+                     f" {row['time_siconos_over_ours']:6.2f}")
         print(line)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     keys = []
