@@ -1,4 +1,4 @@
-"""Scene loading (neutral .npz format) and LMGC90's aqueduct on a shortened run."""
+"""Scene loading (neutral .npz format), LMGC90's aqueduct on a shortened run, and the impact scene."""
 import warnings
 
 import numpy as np
@@ -86,3 +86,22 @@ def test_load_npz_bad_input(tmp_path):
              fixed=np.zeros(2, bool), dt=1e-3, theta=0.5, gravity=np.zeros(3))
     with pytest.raises(ValueError, match="bad.npz: vertex_offsets"):
         scenes.load_npz(bad)
+
+
+def test_grain_impact_reuses_a_given_mesh_and_breaks_only_a_weak_grain():
+    """The impact demo's scene: one mesh for every cohesion; orders of magnitude apart in cohesion,
+    a weak grain breaks on the plate and a strong one stays whole (thresholds themselves are
+    checked analytically in test_bonds.py)."""
+    mesh = scenes.impact_grain_mesh()
+    outcomes = {}
+    for cohesion in (1e3, 1e9):
+        world, bodies = scenes.grain_impact(cohesion, mesh=mesh)
+        assert len(bodies) == len(mesh.tets)
+        assert world.volumes[bodies].sum() == pytest.approx(mesh.volume, rel=1e-12)
+        assert world.bonds()["intact"].all()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", grainbreak.ConvergenceWarning)
+            world.step(300)  # 6 ms: the grain reaches the plate after 0.2 ms
+        outcomes[cohesion] = len(world.fragments(bodies)["size"])
+    assert outcomes[1e9] == 1
+    assert outcomes[1e3] > 1

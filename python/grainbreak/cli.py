@@ -67,8 +67,9 @@ def run_impact(out_dir="out/impact", cohesions=(1e4, 1e5, 1e6), speed=2.0, durat
     print(f"grainbreak impact: a 4 cm grain of ~12 tetrahedra hits a plate at {speed:g} m/s")
     print(f"{'cohesion (Pa)':>14} {'subgrains':>10} {'fragments':>10} {'intact bonds':>13} {'largest (mm)':>13} "
           f"{'ms/step':>8} {'unconverged':>12}")
+    mesh = scenes.impact_grain_mesh(seed=seed)  # one mesh: every cohesion breaks the same grain
     for cohesion in cohesions:
-        world, bodies = scenes.grain_impact(cohesion, speed=speed, seed=seed)
+        world, bodies = scenes.grain_impact(cohesion, speed=speed, seed=seed, mesh=mesh)
         series = VtkSeries(out_dir, f"impact_c{cohesion:.0e}")
         steps = int(round(duration / world.dt))
         series.write(world)

@@ -8,7 +8,7 @@ import numpy as np
 from .world import World
 
 __all__ = ["rotation_matrix", "regular_tetrahedron", "box_vertices", "open_box", "incline", "box_stack", "drop", "load_npz", "cube_tetrahedra",
-           "bonded_blocks", "grain_impact"]
+           "bonded_blocks", "impact_grain_mesh", "grain_impact"]
 
 
 def regular_tetrahedron(edge=1.0, center=(0.0, 0.0, 0.0)):
@@ -214,17 +214,28 @@ def _bond_if_shared(world, i, j, cohesion_n, cohesion_t):
         raise
 
 
+def impact_grain_mesh(max_size=0.04, n_subgrains=12, seed=3):
+    """The grain of grain_impact (paper §2: 5 half-planes of 2 vertices, elongation 1) meshed into
+    about ``n_subgrains`` tetrahedra: a TetMesh."""
+    from .grains import random_polyhedron
+    from .meshing import mesh_polyhedron
+
+    return mesh_polyhedron(random_polyhedron(max_size, 1.0, 5, 2, seed=seed), n_subgrains)
+
+
 def grain_impact(cohesion, speed=2.0, max_size=0.04, n_subgrains=12, seed=3, density=2600.0, friction=0.5,
-                 dt=2e-5, tolerance=1e-4):
+                 dt=2e-5, tolerance=1e-4, mesh=None):
     """A breakable grain (paper §2: 5 half-planes of 2 vertices, elongation 1) meshed into about
     ``n_subgrains`` tetrahedra, just above a fixed plate and moving down at ``speed`` (m/s).
 
-    Returns (world, grain body indices).
+    mesh: a TetMesh to use instead of meshing (e.g. one impact_grain_mesh() for several
+    cohesions: gmsh's mesh of this grain can change with the process's earlier gmsh calls, see
+    meshing.mesh_polyhedron). Returns (world, grain body indices).
     """
-    from .grains import random_polyhedron
-    from .meshing import TetMesh, mesh_polyhedron
+    from .meshing import TetMesh
 
-    mesh = mesh_polyhedron(random_polyhedron(max_size, 1.0, 5, 2, seed=seed), n_subgrains)
+    if mesh is None:
+        mesh = impact_grain_mesh(max_size, n_subgrains, seed)
     world = World(dt, friction=friction, tolerance=tolerance, max_iterations=5000)
     world.add_box((0, 0, -0.25 * max_size), (2.5 * max_size, 2.5 * max_size, 0.25 * max_size), fixed=True,
                   material="plate")
