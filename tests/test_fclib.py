@@ -249,6 +249,11 @@ def test_core_rejects_bad_arrays_directly():
     bad_col[3] = 99
     with pytest.raises(ValueError, match="column index 99"):
         _core.PreparedFrictionProblem(S.row_ptr, bad_col, S.values, q, mu)
+    prepared = _core.PreparedFrictionProblem(S.row_ptr, S.col_index, S.values, q, mu)
+    with pytest.raises(ValueError, match="r0 has 4 entries, expected 3 x 3 contacts = 9"):
+        prepared.solve(1e-8, 10, np.zeros(4))
+    with pytest.raises(ValueError, match=r"r0\[2\] is not finite"):
+        prepared.solve(1e-8, 10, np.array([0, 0, np.nan, 0, 0, 0, 0, 0, 0.0]))
 
 
 # ---------------------------------------------------------------- the real problems

@@ -200,7 +200,10 @@ SolveInfo solve_nlgs(const PreparedProblem& prepared, std::vector<double>& r, do
   const BlockColumns& B = prepared.blocks;
   const double norm_q2 = prepared.norm_q2;
   const int nc = p.contacts;
-  if (long(r.size()) != 3L * nc) r.assign(3 * nc, 0.0);
+  if (r.empty()) r.assign(3 * nc, 0.0);  // no initial guess: r = 0
+  if (long(r.size()) != 3L * nc)
+    throw InputError("frictional problem: r0 has " + std::to_string(r.size()) + " entries, expected 3 x " +
+                     std::to_string(nc) + " contacts = " + std::to_string(3 * nc));
   for (std::size_t k = 0; k < r.size(); ++k)
     if (!std::isfinite(r[k])) throw InputError("frictional problem: r0[" + std::to_string(k) + "] is not finite");
 

@@ -53,7 +53,8 @@ struct PreparedProblem {
 // Validates (InputError naming the culprit) and precomputes.
 PreparedProblem prepare(FrictionProblemData problem);
 
-// Nonlinear Gauss-Seidel with the exact local solver; r is the initial guess and the result.
+// Nonlinear Gauss-Seidel with the exact local solver; r is the initial guess (empty: 0; otherwise
+// 3 per contact, else InputError) and the result.
 SolveInfo solve_nlgs(const PreparedProblem& problem, std::vector<double>& r, double tolerance, int max_iterations);
 
 // The same on an unprepared problem (prepares it first).
