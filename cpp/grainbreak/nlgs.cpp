@@ -25,20 +25,21 @@ double nlgs_error(const std::vector<ContactRow>& rows, const std::vector<Vec6>& 
   double sum = 0, qq = 0, rr = 0, uu = 0, carried = 0;
   for (const ContactRow& row : rows) {
     // u is a difference of velocities that can be much larger than u itself (the bodies' point
-    // speeds, the velocity a bond's shifted impulse carries): `carried` sums their sizes.
+    // speeds, the velocity a bond's shifted impulse carries): `carried` sums their squares (their
+    // sum's square is at most 4 times that, so 128 epsilon below bounds 64 epsilon of the sum).
     Vec3 u = row.bias;
-    double point_speed = row.bias.norm() + row.shift * row.local.W.col(0).norm();
+    double point_speed2 = row.bias.squaredNorm() + row.shift * row.shift * row.local.W.col(0).squaredNorm();
     if (row.a_moves) {
       const Vec3 ua = velocity_from_a(row, v[row.a]);
       u += ua;
-      point_speed += ua.norm();
+      point_speed2 += ua.squaredNorm();
     }
     if (row.b_moves) {
       const Vec3 ub = velocity_from_b(row, v[row.b]);
       u += ub;
-      point_speed += ub.norm();
+      point_speed2 += ub.squaredNorm();
     }
-    carried += point_speed * point_speed;
+    carried += point_speed2;
     // Bond point: the residual is taken on the shifted impulse r~ = r + s e_n (MODEL.md §6); the
     // scale uses the physical r and q, since a strong bond's s would otherwise dominate it and
     // hide the residual of every other point.
@@ -49,10 +50,11 @@ double nlgs_error(const std::vector<ContactRow>& rows, const std::vector<Vec6>& 
     rr += row.r.squaredNorm();
     uu += u.squaredNorm();
   }
-  // Floor: a residual at the round-off of the carried velocities (64 epsilon) reads as the
-  // tolerance, so a problem solved to round-off (a bonded fragment in free flight, bodies at
-  // rest) converges instead of reporting noise / noise.
-  const double round_off = 64 * DBL_EPSILON * std::sqrt(carried);
+  // Floor: a residual at the round-off of the carried velocities (64 epsilon of their sum per
+  // point, bounded as above without a square root per point) reads as the tolerance, so a
+  // problem solved to round-off (a bonded fragment in free flight, bodies at rest) converges
+  // instead of reporting noise / noise.
+  const double round_off = 128 * DBL_EPSILON * std::sqrt(carried);
   const double scale = std::max(std::sqrt(std::max({qq, rr, uu})), round_off / tolerance);
   if (scale_out) *scale_out = scale;
   return scale > 0 ? std::sqrt(sum) / scale : 0.0;
