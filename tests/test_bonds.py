@@ -184,3 +184,27 @@ class TestBadInput:
         with pytest.raises(ValueError, match="unknown bond index"):
             world.break_bond(0)
 
+
+
+def test_world_fragment_labels_agree_with_an_independent_union_find():
+    """World.fragment_labels (C++ union-find over bonds with an intact point) against
+    granulometry.fragment_labels (numpy pointer jumping) as bonds break one by one in random
+    order: the same partition of the bodies at every stage."""
+    from grainbreak.granulometry import fragment_labels
+
+    world, _, _, _ = scenes.bonded_blocks(cells=2)
+    rng = np.random.default_rng(5)
+    order = rng.permutation(world.num_bonds)
+    for count, k in enumerate(order):
+        if count % 7 == 0:
+            b = world.bonds()
+            alive = np.unique(b["bond"][b["intact"]])
+            first = np.searchsorted(b["bond"], alive)  # each bond's first point names its bodies
+            pairs = np.c_[b["body_a"][first], b["body_b"][first]]
+            ours = world.fragment_labels()
+            reference = fragment_labels(world.num_bodies, pairs)
+            assert len(np.unique(ours)) == len(np.unique(reference))
+            # the same partition: each C++ label maps to exactly one reference label
+            assert len({(o, r) for o, r in zip(ours, reference)}) == len(np.unique(ours))
+        world.break_bond(int(k))
+    assert len(np.unique(world.fragment_labels())) == world.num_bodies
