@@ -8,7 +8,7 @@ import numpy as np
 from .world import World
 
 __all__ = ["rotation_matrix", "regular_tetrahedron", "box_vertices", "open_box", "incline", "box_stack", "drop", "load_npz", "cube_tetrahedra",
-           "bonded_blocks", "impact_grain_mesh", "grain_impact"]
+           "bonded_blocks", "impact_grain_mesh", "grain_impact", "grain_crushing"]
 
 
 def regular_tetrahedron(edge=1.0, center=(0.0, 0.0, 0.0)):
@@ -243,3 +243,29 @@ def grain_impact(cohesion, speed=2.0, max_size=0.04, n_subgrains=12, seed=3, den
     _, bodies = world.add_grain(TetMesh(mesh.points - lift, mesh.tets), density, cohesion,
                                 velocity=(0.0, 0.0, -speed))
     return world, bodies
+
+
+def grain_crushing(cohesion, mesh=None, density=2600.0, friction=0.5, plate_density=100.0, dt=2e-5,
+                   tolerance=1e-4, gravity=(0.0, 0.0, -9.81)):
+    """Paper §3's single-grain crushing: a breakable grain resting on a fixed plate, under a rigid
+    upper plate that touches its top and may move vertically only (x, y and rotations locked).
+
+    mesh: the grain's TetMesh (default: impact_grain_mesh(), the paper's 4 cm grain of ~12
+    tetrahedra); cohesion in Pa (c_n = c_t). Plates are 1.25 x the grain's largest horizontal
+    extent wide and 5 mm thick. Load the upper plate with crushing.breakage_force.
+    Returns (world, grain body indices, upper plate index).
+    """
+    if mesh is None:
+        mesh = impact_grain_mesh()
+    world = World(dt, gravity=gravity, friction=friction, tolerance=tolerance, max_iterations=5000)
+    lo, hi = mesh.points.min(axis=0), mesh.points.max(axis=0)
+    center = 0.5 * (lo + hi)
+    half = 1.25 * float(np.max(hi[:2] - lo[:2]))
+    thickness = 0.005
+    world.add_box((center[0], center[1], lo[2] - 0.5 * thickness), (half, half, 0.5 * thickness), fixed=True,
+                  material="plate")
+    top = world.add_box((center[0], center[1], hi[2] + 0.5 * thickness), (half, half, 0.5 * thickness),
+                        density=plate_density, material="plate")
+    world.impose_velocity(top, linear=(0.0, 0.0, None), angular=(0.0, 0.0, 0.0))
+    _, bodies = world.add_grain(mesh, density, cohesion)
+    return world, bodies, top
