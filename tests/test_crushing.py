@@ -47,3 +47,10 @@ def test_bad_load_rate_is_named():
     world, grain, top = scenes.grain_crushing(1e5)
     with pytest.raises(ValueError, match="load_rate"):
         crushing.breakage_force(world, grain, top, 0.0)
+
+
+def test_a_grain_that_does_not_collapse_has_no_breakage_force(mesh):
+    """Stopped before collapse (here by max_steps), the result says so: no breakage force."""
+    world, grain, top = scenes.grain_crushing(1e5, mesh=mesh)
+    r = crushing.breakage_force(world, grain, top, 1.0, max_steps=50)  # 1 N/s: far from breaking
+    assert not r["collapsed"] and np.isnan(r["force"]) and r["peak"] > 0 and r["broken"] == 0

@@ -34,10 +34,15 @@ def breakage_force(world, grain, top_plate, load_rate, max_drop=1e-3, max_steps=
     """Load ``top_plate`` with F(t) = load_rate x t downwards (the time counted from the call)
     until it has dropped by ``max_drop`` (m) or ``max_steps`` steps have run.
 
-    Returns a dict: force (N, the peak upward reaction on the plate: the breakage force), load
-    (N, the applied load at that peak), steps, unconverged (steps that reached the sweep limit,
-    counted instead of warned), fragments (of the grain at the end), broken (fraction of the
-    grain's bond points broken at the end), collapsed (False if max_steps ran out first).
+    Returns a dict: force (N, the breakage force: the peak upward reaction on the plate if the
+    grain collapsed, else NaN), peak (N, that peak in either case), load (N, the applied load at
+    the peak), steps, unconverged (steps that reached the sweep limit, counted instead of
+    warned), fragments (of the grain at the end), broken (fraction of the grain's bond points
+    broken at the end), collapsed (False if max_steps ran out first).
+
+    A grain may never collapse: rigid subgrains can carry any compression along a path of
+    compressed bonds, and a bond breaks only where the bodies move (docs/design.md, with
+    measurements).
     """
     if not (load_rate > 0) or not math.isfinite(load_rate):
         raise ValueError(f"load_rate must be finite and > 0 (N/s), got {load_rate!r}")
@@ -63,6 +68,6 @@ def breakage_force(world, grain, top_plate, load_rate, max_drop=1e-3, max_steps=
                 collapsed = True
                 break
     intact = world.bonds()["intact"]
-    return {"force": float(peak), "load": float(load_at_peak), "steps": steps, "unconverged": unconverged,
+    return {"force": float(peak) if collapsed else math.nan, "peak": float(peak), "load": float(load_at_peak), "steps": steps, "unconverged": unconverged,
             "fragments": len(world.fragments(grain)["size"]), "broken": float(1.0 - intact.mean()) if intact.size else 0.0,
             "collapsed": collapsed}
