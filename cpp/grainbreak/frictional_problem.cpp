@@ -36,12 +36,6 @@ Mat3 diagonal_block(const FrictionProblemData& p, int i) {
   return W;
 }
 
-double norm2(const std::vector<double>& x) {
-  double s = 0;
-  for (double v : x) s += v * v;
-  return std::sqrt(s);
-}
-
 }  // namespace
 
 void validate(const FrictionProblemData& p) {
@@ -86,16 +80,6 @@ std::vector<double> velocity(const FrictionProblemData& p, const std::vector<dou
   std::vector<double> u(p.q);
   for (int i = 0; i < p.contacts; ++i) add_row_block(p, r, i, &u[3 * i]);
   return u;
-}
-
-double frictional_error(const FrictionProblemData& p, const std::vector<double>& r) {
-  const std::vector<double> u = velocity(p, r);
-  double sum = 0;
-  for (int i = 0; i < p.contacts; ++i)
-    sum += local_error_squared(Vec3(r[3 * i], r[3 * i + 1], r[3 * i + 2]),
-                               Vec3(u[3 * i], u[3 * i + 1], u[3 * i + 2]), p.mu[i]);
-  const double scale = std::max({norm2(p.q), norm2(r), norm2(u)});
-  return scale > 0 ? std::sqrt(sum) / scale : std::sqrt(sum);
 }
 
 namespace {
@@ -146,6 +130,12 @@ inline void add_block_times(const double* __restrict w, double d0, double d1, do
   U += Eigen::Map<const Vec4>(w) * d0 + Eigen::Map<const Vec4>(w + 4) * d1 + Eigen::Map<const Vec4>(w + 8) * d2;
 }
 
+double squared_norm(const std::vector<double>& x) {
+  double s = 0;
+  for (double v : x) s += v * v;
+  return s;
+}
+
 // u (padded, 4 per contact) = W r + q from the original compressed rows.
 void fresh_velocity(const FrictionProblemData& p, const std::vector<double>& r, std::vector<double>& u4) {
   for (int i = 0; i < p.contacts; ++i) {
@@ -175,6 +165,12 @@ double error_from(const FrictionProblemData& p, const std::vector<double>& r, co
 
 }  // namespace
 
+double frictional_error(const FrictionProblemData& p, const std::vector<double>& r) {
+  std::vector<double> u4(4 * std::size_t(p.contacts));
+  fresh_velocity(p, r, u4);
+  return error_from(p, r, u4, squared_norm(p.q));
+}
+
 PreparedProblem prepare(FrictionProblemData problem) {
   validate(problem);
   PreparedProblem P;
@@ -185,7 +181,7 @@ PreparedProblem prepare(FrictionProblemData problem) {
   P.local.resize(p.contacts);
   for (int i = 0; i < p.contacts; ++i) P.local[i] = make_local_problem(diagonal_block(p, i), p.mu[i]);
   P.blocks = block_columns(p);
-  for (double v : p.q) P.norm_q2 += v * v;
+  P.norm_q2 = squared_norm(p.q);
   return P;
 }
 

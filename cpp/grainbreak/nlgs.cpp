@@ -9,15 +9,12 @@ namespace grainbreak {
 
 Mat3 delassus_block(const ContactRow& row, const std::vector<InverseMass>& inv) {
   // Each side: basis diag(m_lin) basis^T + arm I^-1 arm^T.
+  const auto side = [&](const InverseMass& m, const Mat3& arm) -> Mat3 {
+    return row.basis * m.linear.asDiagonal() * row.basis.transpose() + arm * m.angular * arm.transpose();
+  };
   Mat3 W = Mat3::Zero();
-  if (row.a_responds) {
-    const InverseMass& m = inv[row.a];
-    W += row.basis * m.linear.asDiagonal() * row.basis.transpose() + row.arm_a * m.angular * row.arm_a.transpose();
-  }
-  if (row.b_responds) {
-    const InverseMass& m = inv[row.b];
-    W += row.basis * m.linear.asDiagonal() * row.basis.transpose() + row.arm_b * m.angular * row.arm_b.transpose();
-  }
+  if (row.a_responds) W += side(inv[row.a], row.arm_a);
+  if (row.b_responds) W += side(inv[row.b], row.arm_b);
   return W;
 }
 

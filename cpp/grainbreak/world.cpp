@@ -436,9 +436,10 @@ const StepStats& World::step() {
   }
   for (size_t k = 0; k < records_.size(); ++k) {
     ContactRecord& rec = records_[k];
-    rec.impulse = rows_[nb + k].r;
-    rec.status = rows_[nb + k].status;
-    const Vec3 P = rec.normal * rec.impulse[0] + rec.t1 * rec.impulse[1] + rec.t2 * rec.impulse[2];
+    const ContactRow& row = rows_[nb + k];
+    rec.impulse = row.r;
+    rec.status = row.status;
+    const Vec3 P = world_impulse(row, row.r);
     reactions_[rec.body_b] += P / h;
     reactions_[rec.body_a] -= P / h;
     warm_next_[k].impulse = P;
