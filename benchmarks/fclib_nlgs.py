@@ -42,6 +42,7 @@ from grainbreak import FrictionProblem, frictional_error  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine import machine_name  # noqa: E402
+from timing import MIN_SECONDS, repeated_times  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 SICONOS_PYTHON = "/usr/bin/python3"
@@ -77,21 +78,13 @@ def siconos_available() -> bool:
         return False
 
 
-MIN_SECONDS = 0.05  # as benchmarks/siconos_nsgs.py: short solves repeat until they fill this
-MAX_RUNS = 2000
-
-
-def timed_runs(call, repeats: int) -> list:
-    """Wall times of call(): `repeats` runs, or as many as fill MIN_SECONDS (at most MAX_RUNS)."""
-    walls = []
-    runs = repeats
-    while len(walls) < runs:
+def wall_time(call):
+    """A run for repeated_times: the wall time of call()."""
+    def run():
         t0 = time.perf_counter()
         call()
-        walls.append(time.perf_counter() - t0)
-        if len(walls) == 1:
-            runs = max(repeats, min(MAX_RUNS, int(MIN_SECONDS / max(walls[0], 1e-9))))
-    return walls
+        return time.perf_counter() - t0
+    return run
 
 
 def run_ours(p: FrictionProblem, tol: float, cap: int, repeats: int) -> dict:
@@ -102,9 +95,9 @@ def run_ours(p: FrictionProblem, tol: float, cap: int, repeats: int) -> dict:
         last["info"] = info
         cores.append(info["seconds"])
 
-    walls = timed_runs(solve, repeats)
+    walls = repeated_times(wall_time(solve), repeats)
     # the same call with no sweep: input checks, set-up, one error evaluation
-    setup = timed_runs(lambda: p.solve(tolerance=tol, max_iterations=0), repeats)
+    setup = repeated_times(wall_time(lambda: p.solve(tolerance=tol, max_iterations=0)), repeats)
     info, r = last["info"], last["r"]
     return {"sweeps": info["iterations"], "converged": info["converged"], "seconds": statistics.median(walls),
             "setup_seconds": statistics.median(setup),
@@ -119,7 +112,7 @@ def run_siconos(problems, tol: float, cap: int, repeats: int, tmp: Path) -> dict
         if not path.exists():
             write_siconos_dat(p, path)
         files.append(str(path))
-    def call(max_sweeps):  # (siconos_nsgs.py repeats short solves the same way as timed_runs)
+    def call(max_sweeps):  # (siconos_nsgs.py repeats its solves with the same repeated_times)
         out = subprocess.run([SICONOS_PYTHON, str(HERE / "siconos_nsgs.py"), repr(tol), str(max_sweeps),
                               str(repeats), *files], capture_output=True, text=True, check=True,
                              env=dict(os.environ))

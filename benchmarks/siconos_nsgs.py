@@ -56,9 +56,7 @@ import time
 import numpy as np
 import siconos.numerics as sn
 
-
-MIN_SECONDS = 0.05  # a problem's runs fill at least this (or MAX_RUNS runs), for stable medians
-MAX_RUNS = 2000
+from timing import repeated_times
 
 
 def solve(path, tolerance, max_sweeps, repeats):
@@ -66,9 +64,9 @@ def solve(path, tolerance, max_sweeps, repeats):
     if problem is None:
         raise RuntimeError(f"Siconos could not read {path}")
     n = 3 * problem.numberOfContacts
-    times = []
-    runs = repeats
-    while len(times) < runs:
+    last = {}
+
+    def run():
         options = sn.SolverOptions(sn.SICONOS_FRICTION_3D_NSGS)
         options.dparam[sn.SICONOS_DPARAM_TOL] = tolerance
         options.iparam[sn.SICONOS_IPARAM_MAX_ITER] = max_sweeps
@@ -76,9 +74,12 @@ def solve(path, tolerance, max_sweeps, repeats):
         u = np.zeros(n)
         t0 = time.perf_counter()
         info = sn.fc3d_driver(problem, r, u, options)
-        times.append(time.perf_counter() - t0)
-        if len(times) == 1:  # short solves are repeated until they fill MIN_SECONDS
-            runs = max(repeats, min(MAX_RUNS, int(MIN_SECONDS / max(times[0], 1e-9))))
+        seconds = time.perf_counter() - t0
+        last.update(options=options, info=info, r=r)
+        return seconds
+
+    times = repeated_times(run, repeats)
+    options, info, r = last["options"], last["info"], last["r"]
     return {
         "file": path,
         "contacts": int(problem.numberOfContacts),

@@ -493,24 +493,21 @@ def _search_mesh_size(mesh_at, target, diameter, max_meshings):
 
     h_coarse = 2.0 * diameter
     n = attempt(h_coarse)
-    used = 1
     h_hi, h_lo = h_coarse, None
-    while n < target and used < max_meshings:  # shrink until the count reaches the target
-        h = h_hi * min(0.8, (n / target) ** (1 / 3))
-        n = attempt(h)
-        used += 1
-        if n >= target:
+
+    def probe(h):  # one more meshing; h becomes the bracket end on its side of the target
+        nonlocal h_lo, h_hi
+        count = attempt(h)
+        if count >= target:
             h_lo = h
         else:
             h_hi = h
-    while h_lo is not None and best[0][0] > 0 and used < max_meshings and h_hi / h_lo > 1.001:
-        h = math.sqrt(h_lo * h_hi)
-        n = attempt(h)
-        used += 1
-        if n >= target:
-            h_lo = h
-        else:
-            h_hi = h
+        return count
+
+    while n < target and len(trials) < max_meshings:  # shrink until the count reaches the target
+        n = probe(h_hi * min(0.8, (n / target) ** (1 / 3)))
+    while h_lo is not None and best[0][0] > 0 and len(trials) < max_meshings and h_hi / h_lo > 1.001:
+        probe(math.sqrt(h_lo * h_hi))
     return best[1], best[2], trials
 
 
