@@ -28,7 +28,6 @@ struct LocalProblem {
   Eigen::Matrix2d A_inverse;  // A^-1 (the stick solve; only when regular)
   Eigen::Vector2d g;      // W_nt / W_nn
   Eigen::Vector2d Wtn;    // W_tn
-  double Wnn = 0;
   double inv_Wnn = 0;     // 1 / W_nn
   double mu = 0;
   double lambda_min = 0;  // smallest eigenvalue of A's symmetric part (bounds the slip rate)
