@@ -185,10 +185,6 @@ PreparedProblem prepare(FrictionProblemData problem) {
   return P;
 }
 
-SolveInfo solve_nlgs(const FrictionProblemData& p, std::vector<double>& r, double tolerance, int max_iterations) {
-  return solve_nlgs(prepare(p), r, tolerance, max_iterations);
-}
-
 SolveInfo solve_nlgs(const PreparedProblem& prepared, std::vector<double>& r, double tolerance,
                      int max_iterations) {
   const FrictionProblemData& p = prepared.data;

@@ -57,8 +57,4 @@ PreparedProblem prepare(FrictionProblemData problem);
 // 3 per contact, else InputError) and the result.
 SolveInfo solve_nlgs(const PreparedProblem& problem, std::vector<double>& r, double tolerance, int max_iterations);
 
-// The same on an unprepared problem (prepares it first).
-SolveInfo solve_nlgs(const FrictionProblemData& problem, std::vector<double>& r, double tolerance,
-                     int max_iterations);
-
 }  // namespace grainbreak
