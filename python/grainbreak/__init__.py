@@ -10,11 +10,11 @@ from .world import World
 from .grains import oedometer_grains, random_polyhedron
 from .meshing import TetMesh, mesh_polyhedron, read_tet_mesh, write_tet_mesh
 from .granulometry import breakage_ratio, grain_size_distribution
-from . import crushing, grains, granulometry, meshing, scenes, vtk
+from . import crushing, grains, granulometry, meshing, results, scenes, vtk
 
 __version__ = "0.1.0"
 
 __all__ = ["World", "ConvergenceWarning", "FrictionProblem", "frictional_error", "convex_hull",
            "mass_properties", "random_polyhedron", "oedometer_grains", "TetMesh", "mesh_polyhedron",
            "read_tet_mesh", "write_tet_mesh", "breakage_ratio", "grain_size_distribution",
-           "crushing", "grains", "granulometry", "meshing", "scenes", "vtk"]
+           "crushing", "grains", "granulometry", "meshing", "results", "scenes", "vtk"]
