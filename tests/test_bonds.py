@@ -30,10 +30,15 @@ def lock_rotations(world, bodies):
 
 
 @pytest.mark.parametrize("cells", [1, 2])
-def test_tension_breaks_within_one_increment_of_cn_times_area(cells):
+def test_motion_rule_tension_breaks_within_one_increment_of_cn_times_area(cells):
+    """Under breaking="motion" a point at its limit breaks only if the bodies separate there, so
+    the interface (2 cells^2 triangles, hyperstatic: more bond unknowns than equations) breaks at
+    its total strength c_n A whatever impulse distribution NLGS picks. The status rule (the
+    default) gives no such guarantee: see test_status_rule_tension_guarantees."""
     cn = 2e4
     world, lower, upper, interface = scenes.bonded_blocks(SIZE, cohesion_n=cn, cells=cells, tolerance=1e-10,
-                                                          max_iterations=20000)
+                                                          max_iterations=20000, breaking="motion")
+    assert world.breaking == "motion"
     # Each tetrahedron is pulled at its own centroid: locking rotations keeps the test pure tension.
     lock_rotations(world, upper)
     b = world.bonds()
@@ -53,10 +58,11 @@ def test_tension_breaks_within_one_increment_of_cn_times_area(cells):
 
 
 @pytest.mark.parametrize("normal_load", [0.0, 0.5])
-def test_shear_breaks_at_ct_area_plus_bond_friction_times_normal_load(normal_load):
+def test_motion_rule_shear_breaks_at_ct_area_plus_bond_friction_times_normal_load(normal_load):
     cn, ct = 2e4, 1e4
     world, lower, upper, interface = scenes.bonded_blocks(SIZE, cohesion_n=cn, cohesion_t=ct, cells=1,
-                                                          tolerance=1e-9, max_iterations=100_000, friction=0.2)
+                                                          tolerance=1e-9, max_iterations=100_000, friction=0.2,
+                                                          breaking="motion")
     lock_rotations(world, upper)
     N = normal_load * cn * AREA
     strength = ct * AREA + (ct / cn) * N
@@ -64,6 +70,85 @@ def test_shear_breaks_at_ct_area_plus_bond_friction_times_normal_load(normal_loa
     k, force = load_until_break(world, upper, interface, lambda k: ((k + 0.41) * increment, 0, -N), 400)
     assert k is not None
     assert strength <= force[0] < strength + increment
+
+
+def tet_on_plate(cohesion_n, **world_args):
+    """One tetrahedron bonded by one face (3 bond points, area A) to a fixed plate; returns
+    (world, tet, plate, face centroid, A)."""
+    world = grainbreak.World(1e-3, gravity=(0, 0, 0), friction=0.5, tolerance=1e-10, max_iterations=100_000,
+                             **world_args)
+    plate = world.add_box((0, 0, -0.05), (0.5, 0.5, 0.05), fixed=True)
+    vertices = np.array([[0, 0, 0], [SIZE, 0, 0], [0, SIZE, 0], [0.2 * SIZE, 0.3 * SIZE, SIZE]])
+    tet = world.add_polyhedron(vertices, 2000.0)
+    world.add_bond(plate, tet, cohesion_n)
+    return world, tet, plate, vertices[:3].mean(axis=0), 0.5 * SIZE * SIZE
+
+
+def step_checking_status_rule(world, bonds_of_interest):
+    """One step; asserts the status rule on every bond point: a point intact before the step is
+    broken after it exactly when its converged status is not stick, and a broken point stays
+    broken. Returns the mask of interface points broken in this step."""
+    before = world.bonds()["intact"].copy()
+    world.step()
+    b = world.bonds()
+    assert not (b["intact"] & ~before).any(), "a broken bond point healed"
+    newly = before & ~b["intact"]
+    np.testing.assert_array_equal(newly, before & (b["status"] != 1))
+    return newly & np.isin(b["bond"], bonds_of_interest)
+
+
+@pytest.mark.parametrize("scene", ["one face", "cells=1", "cells=2"])
+def test_status_rule_tension_guarantees(scene):
+    """The status rule (default, LMGC90's IQS_MOHR_DS_CLB) on a rigid interface pulled in tension.
+
+    Rigid bonds are hyperstatic even on one face pulled through its centroid (3 points: the normal
+    impulses are determinate, the 6 tangential ones are not), so NLGS picks one admissible
+    distribution: points saturate one after another and the first break comes at or below c_n A,
+    not at it (measured at tolerance 1e-10: 43 % of c_n A on one face, 26 % and 19 % with cells=1 and 2
+    and locked rotations; LMGC90's bonded tetrahedron pair broke at 43 %). What the rule does
+    guarantee, tested here: every point breaks the very step its converged status leaves stick,
+    and only then; no point heals; no intact interface holds more than c_n A (at rest, the
+    sticking points carry the whole pull); once the load exceeds c_n A the interface is gone
+    within a step per point, and the body flies off. (Blocks at tolerance 1e-9: after the first
+    breaks the cells=2 steps need more than 1e5 sweeps for 1e-10.)"""
+    cn = 2e4
+    if scene == "one face":
+        world, tet, _, centroid, area = tet_on_plate(cn)
+        upper, interface = [tet], [0]
+
+        def pull(force):  # through the face's centroid, rotations free
+            f = np.array([0.0, 0.0, force])
+            world.apply_force(tet, f, np.cross(centroid - world.positions[tet], f))
+    else:
+        cells = int(scene[-1])
+        world, _, upper, interface = scenes.bonded_blocks(SIZE, cohesion_n=cn, cells=cells, tolerance=1e-9,
+                                                          max_iterations=100_000)
+        lock_rotations(world, upper)
+        area = AREA
+
+        def pull(force):
+            for body in upper:
+                world.apply_force(body, (0, 0, force / len(upper)))
+    assert world.breaking == "status"
+    strength = cn * area
+    increment = 0.005 * strength
+    first = None
+    for k in range(1, 400):
+        force = (k + 0.37) * increment
+        pull(force)
+        if step_checking_status_rule(world, interface).any() and first is None:
+            first = force
+        if force > strength:
+            break
+    assert first is not None and first <= strength + increment
+    # Held above c_n A: every remaining point opens in turn, then the body leaves.
+    at_interface = np.isin(world.bonds()["bond"], interface)
+    for _ in range(at_interface.sum()):
+        step_checking_status_rule(world, interface)
+    assert not world.bonds()["intact"][at_interface].any()
+    assert world.bonds()["intact"][~at_interface].all()
+    world.step(5)
+    assert np.all(world.velocities[upper, 2] > 0)
 
 
 def test_broken_bonds_never_heal_and_pair_becomes_frictional_contact():
@@ -171,6 +256,11 @@ class TestBadInput:
             with pytest.raises(ValueError, match=word):
                 world.add_bond(a, b, cn, ct)
         assert world.num_bonds == 0
+
+    def test_breaking_rule(self):
+        assert grainbreak.World(1e-3).breaking == "status"
+        with pytest.raises(ValueError, match="breaking must be 'status' or 'motion', got 'stress'"):
+            grainbreak.World(1e-3, breaking="stress")
 
     def test_bodies_sharing_no_face(self):
         world, a, b = self.world_with_two_tets()

@@ -17,14 +17,15 @@ def crush(mesh, cohesion, **kwargs):
 
 
 def test_breakage_force_scales_with_cohesion_without_gravity(mesh):
-    """Rigid subgrains and bonds, no gravity, a load rate proportional to the cohesion: the
-    equations are homogeneous of degree 1 in (cohesion, forces, velocities) except through the
+    """Under the motion breaking rule (the status rule breaks these grains path-dependently, see
+    docs/design.md, Bonds): rigid subgrains and bonds, no gravity, a load rate proportional to the
+    cohesion: the equations are homogeneous of degree 1 in (cohesion, forces, velocities) except through the
     geometry the motions change, so the collapse load of a grain is proportional to its cohesion.
     (Measured over 1e4..1e7 Pa: ratios 10.03-10.07 per decade. The first, precursor point breaks
     are not: they come where NLGS's hyperstatic impulses happen to saturate, which depends on its
     round-off path.)"""
-    low = crush(mesh, 1e5, gravity=(0.0, 0.0, 0.0))
-    high = crush(mesh, 1e6, gravity=(0.0, 0.0, 0.0))
+    low = crush(mesh, 1e5, gravity=(0.0, 0.0, 0.0), breaking="motion")
+    high = crush(mesh, 1e6, gravity=(0.0, 0.0, 0.0), breaking="motion")
     for r in (low, high):
         assert r["collapsed"] and r["fragments"] > 1 and r["unconverged"] == 0
     assert high["force"] / low["force"] == pytest.approx(10.0, rel=0.05)

@@ -62,8 +62,9 @@ void bind_world(py::module_& m) {
 
   py::class_<World>(m, "World", "Bodies, contacts and the Moreau-Jean time step (MODEL.md §2-§6).")
       .def(py::init([](double dt, const Vec3& gravity, double theta, double friction, py::object alert,
-                       double tolerance, int max_iterations) {
+                       double tolerance, int max_iterations, const std::string& breaking) {
              WorldSettings s;
+             s.breaking = breaking_rule(breaking);
              s.dt = dt;
              s.gravity = gravity;
              s.theta = theta;
@@ -76,9 +77,14 @@ void bind_world(py::module_& m) {
            }),
            py::arg("dt"), py::arg("gravity") = Vec3(0, 0, -9.81), py::arg("theta") = 0.5, py::arg("friction") = 0.3,
            py::arg("alert") = py::none(), py::arg("tolerance") = 1e-4, py::arg("max_iterations") = 1000,
+           py::arg("breaking") = "status",
            "dt: step (s); gravity (m/s^2); theta in [1/2, 1]; friction: default Coulomb coefficient; "
            "alert: detection distance (m), default 5% of the median body radius; tolerance and "
-           "max_iterations of the NLGS solver (MODEL.md §6 error, sweeps).")
+           "max_iterations of the NLGS solver (MODEL.md §6 error, sweeps); breaking: when an intact "
+           "bond point breaks, 'status' (its converged status is not stick: LMGC90's rule, the default) "
+           "or 'motion' (also the bodies separate or slip there) (MODEL.md §5).")
+      .def_property_readonly("breaking", [](const World& w) { return std::string(breaking_rule_name(w.settings().breaking)); },
+                             "The bond breaking rule: 'status' or 'motion'.")
       .def(
           "add_polyhedron",
           [](World& w, const Eigen::Ref<const RowMatrixX3d>& vertices, double density, const Vec3& velocity,

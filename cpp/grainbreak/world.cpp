@@ -42,12 +42,22 @@ void require_finite(const Vec3& v, const std::string& what) {
 
 }  // namespace
 
+BreakingRule breaking_rule(const std::string& name) {
+  if (name == "status") return BreakingRule::status;
+  if (name == "motion") return BreakingRule::motion;
+  throw InputError("World: breaking must be 'status' or 'motion', got '" + name + "'");
+}
+
+const char* breaking_rule_name(BreakingRule rule) { return rule == BreakingRule::motion ? "motion" : "status"; }
+
 World::World(const WorldSettings& s) : settings_(s) {
   if (!(s.dt > 0) || !std::isfinite(s.dt)) throw InputError("World: dt must be finite and > 0, got " + std::to_string(s.dt));
   if (!(s.theta >= 0.5 && s.theta <= 1.0)) throw InputError("World: theta must be in [1/2, 1], got " + std::to_string(s.theta));
   if (!(s.friction >= 0) || !std::isfinite(s.friction)) throw InputError("World: friction must be finite and >= 0, got " + std::to_string(s.friction));
   require_finite(s.gravity, "World: gravity");
   if (!std::isfinite(s.alert)) throw InputError("World: alert must be finite");
+  if (s.breaking != BreakingRule::status && s.breaking != BreakingRule::motion)
+    throw InputError("World: breaking must be 'status' or 'motion'");
   set_solver(s.solver.tolerance, s.solver.max_iterations);
   material_index("default");
 }
@@ -406,11 +416,10 @@ const StepStats& World::step() {
   const size_t nb = bond_rows_.size();
   stats_.bond_points = int(nb);
   stats_.broken_points = 0;
-  // What counts as motion at a bond point: ten times the solver's velocity resolution. The error
-  // bounds sqrt(sum |e|^2) by tolerance x scale (scale = max(|q|, |r|, |u|)), so a point that holds
-  // may keep a residual velocity up to tolerance x scale. NLGS saturates points one after another
-  // and leaves self-equilibrated impulses in hyperstatic bonds: a point may sit at its limit while
-  // the bodies are held there. Only actual separation or slip breaks it.
+  // Motion rule only: what counts as motion at a bond point, ten times the solver's velocity
+  // resolution. The error bounds sqrt(sum |e|^2) by tolerance x scale (scale = max(|q|, |r|, |u|)),
+  // so a point that holds may keep a residual velocity up to tolerance x scale.
+  const bool needs_motion = settings_.breaking == BreakingRule::motion;
   const double eta = 10.0 * settings_.solver.tolerance * res.scale;
   for (size_t k = 0; k < nb; ++k) {
     const ContactRow& row = rows_[k];
@@ -421,14 +430,16 @@ const StepStats& World::step() {
     bp.status = row.status;
     reactions_[row.b] += P / h;
     reactions_[row.a] -= P / h;
-    // Breaking, from the converged step and irreversible: tension (open) or shear (slide) exceeded,
-    // i.e. the point is at its strength limit and the bodies actually separate or slip there.
-    // (A point at its limit while the others still hold it has u = 0 and keeps its bond: a face
-    // breaks at its total strength, however many points it is split into.)
+    // Breaking, from the converged step and irreversible: an intact point whose status is not
+    // stick (open: at the tension limit; slide: on the cone). The motion rule also asks that the
+    // bodies actually separate or slip there (a point at its limit while the others still hold
+    // the bodies has u = 0 and keeps its bond).
     if (bp.intact && row.status != ContactStatus::stick) {
-      const Vec3 u = local_velocity(row, velocities_);
-      const double moving = row.status == ContactStatus::open ? u[0] : std::hypot(u[1], u[2]);
-      if (!(moving > eta)) continue;
+      if (needs_motion) {
+        const Vec3 u = local_velocity(row, velocities_);
+        const double moving = row.status == ContactStatus::open ? u[0] : std::hypot(u[1], u[2]);
+        if (!(moving > eta)) continue;
+      }
       bp.intact = false;
       ++stats_.broken_points;
       fragments_dirty_ = true;

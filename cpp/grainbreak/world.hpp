@@ -12,6 +12,17 @@
 
 namespace grainbreak {
 
+// When an intact bond point breaks (MODEL.md §5), decided at the end of each step:
+//   status: its converged status is not stick (open at the tension limit, or sliding on the
+//           Mohr-Coulomb cone): LMGC90's IQS_MOHR_DS_CLB rule, the default;
+//   motion: as status, and the bodies also separate or slip there by more than the solver's
+//           velocity resolution (docs/design.md, Bonds).
+enum class BreakingRule : int8_t { status = 0, motion = 1 };
+
+// "status" or "motion"; InputError naming the parameter otherwise.
+BreakingRule breaking_rule(const std::string& name);
+const char* breaking_rule_name(BreakingRule rule);
+
 // Settings of a World, with their defaults.
 struct WorldSettings {
   double dt = 1e-4;                      // time step h, s
@@ -19,6 +30,7 @@ struct WorldSettings {
   double theta = 0.5;                    // Moreau-Jean theta in [1/2, 1]
   double friction = 0.3;                 // Coulomb coefficient of pairs without a table entry
   double alert = -1;                     // alert distance, m; < 0: 5% of the median body radius
+  BreakingRule breaking = BreakingRule::status;  // when a bond point breaks (see above)
   NlgsSettings solver;
 };
 

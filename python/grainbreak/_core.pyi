@@ -26,9 +26,9 @@ class World:
     """
     Bodies, contacts and the Moreau-Jean time step (MODEL.md §2-§6).
     """
-    def __init__(self, dt: typing.SupportsFloat | typing.SupportsIndex, gravity: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"] = ..., theta: typing.SupportsFloat | typing.SupportsIndex = 0.5, friction: typing.SupportsFloat | typing.SupportsIndex = 0.3, alert: typing.Any = None, tolerance: typing.SupportsFloat | typing.SupportsIndex = 0.0001, max_iterations: typing.SupportsInt | typing.SupportsIndex = 1000) -> None:
+    def __init__(self, dt: typing.SupportsFloat | typing.SupportsIndex, gravity: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"] = ..., theta: typing.SupportsFloat | typing.SupportsIndex = 0.5, friction: typing.SupportsFloat | typing.SupportsIndex = 0.3, alert: typing.Any = None, tolerance: typing.SupportsFloat | typing.SupportsIndex = 0.0001, max_iterations: typing.SupportsInt | typing.SupportsIndex = 1000, breaking: str = 'status') -> None:
         """
-        dt: step (s); gravity (m/s^2); theta in [1/2, 1]; friction: default Coulomb coefficient; alert: detection distance (m), default 5% of the median body radius; tolerance and max_iterations of the NLGS solver (MODEL.md §6 error, sweeps).
+        dt: step (s); gravity (m/s^2); theta in [1/2, 1]; friction: default Coulomb coefficient; alert: detection distance (m), default 5% of the median body radius; tolerance and max_iterations of the NLGS solver (MODEL.md §6 error, sweeps); breaking: when an intact bond point breaks, 'status' (its converged status is not stick: LMGC90's rule, the default) or 'motion' (also the bodies separate or slip there) (MODEL.md §5).
         """
     def __len__(self) -> int:
         ...
@@ -99,6 +99,11 @@ class World:
     @property
     def alert(self) -> float:
         ...
+    @property
+    def breaking(self) -> str:
+        """
+        The bond breaking rule: 'status' or 'motion'.
+        """
     @property
     def angular_velocities(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 3]"]:
         ...

@@ -246,18 +246,19 @@ def grain_impact(cohesion, speed=2.0, max_size=0.04, n_subgrains=12, seed=3, den
 
 
 def grain_crushing(cohesion, mesh=None, density=2600.0, friction=0.5, plate_density=100.0, dt=2e-5,
-                   tolerance=1e-4, gravity=(0.0, 0.0, -9.81)):
+                   tolerance=1e-4, gravity=(0.0, 0.0, -9.81), breaking="status"):
     """Paper §3's single-grain crushing: a breakable grain resting on a fixed plate, under a rigid
     upper plate that touches its top and may move vertically only (x, y and rotations locked).
 
     mesh: the grain's TetMesh (default: impact_grain_mesh(), the paper's 4 cm grain of ~12
-    tetrahedra); cohesion in Pa (c_n = c_t). Plates are 1.25 x the grain's largest horizontal
-    extent wide and 5 mm thick. Load the upper plate with crushing.breakage_force.
+    tetrahedra); cohesion in Pa (c_n = c_t); breaking: the World's bond breaking rule. Plates are
+    1.25 x the grain's largest horizontal extent wide and 5 mm thick. Load the upper plate with crushing.breakage_force.
     Returns (world, grain body indices, upper plate index).
     """
     if mesh is None:
         mesh = impact_grain_mesh()
-    world = World(dt, gravity=gravity, friction=friction, tolerance=tolerance, max_iterations=5000)
+    world = World(dt, gravity=gravity, friction=friction, tolerance=tolerance, max_iterations=5000,
+                  breaking=breaking)
     lo, hi = mesh.points.min(axis=0), mesh.points.max(axis=0)
     center = 0.5 * (lo + hi)
     half = 1.25 * float(np.max(hi[:2] - lo[:2]))
