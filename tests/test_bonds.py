@@ -208,3 +208,31 @@ def test_world_fragment_labels_agree_with_an_independent_union_find():
             assert len({(o, r) for o, r in zip(ours, reference)}) == len(np.unique(ours))
         world.break_bond(int(k))
     assert len(np.unique(world.fragment_labels())) == world.num_bodies
+
+
+@pytest.mark.parametrize("direction", [(1, 0), (0, 1), (-1, 0), (0, -1), (1, 1), (-1, -1), (1, -1), (-1, 1)])
+def test_broken_cube_slides_free_under_direct_shear(direction):
+    """Two bonded cubes of 6 tetrahedra each; the interface bonds are broken and the upper cube
+    is pushed sideways with T = 2 mu m g under gravity (rotations free). Subgrains of the two
+    cubes that touch only at a corner or along an edge of the crack plane (gap 0, a cone of
+    separating normals) must not be given an inclined normal: the upper cube slides as one rigid
+    block with a = (T - mu m g) / m in every direction (before the fix it stuck in +x and +y).
+    At tolerance 1e-10 every step converges in ~150 sweeps; at 1e-8 a few steps of some
+    directions stall at the sweep limit (hyperstatic rigid bonds and near-coincident points)."""
+    mu, g, steps = 0.3, 9.81, 50
+    world, lower, upper, interface = scenes.bonded_blocks(SIZE, cohesion_n=1e4, cells=1, gravity=(0, 0, -g),
+                                                          friction=mu, tolerance=1e-10, max_iterations=20000)
+    for k in interface:
+        world.break_bond(k)
+    d = np.array([*direction, 0.0]) / np.linalg.norm(direction)
+    m = world.masses[upper].sum()
+    T = 2 * mu * m * g
+    for body in upper:
+        world.apply_force(body, d * T / len(upper))
+    world.step(steps)
+    expected = (T - mu * m * g) / m * steps * world.dt
+    v = world.velocities[upper]
+    assert v @ d == pytest.approx(np.full(len(upper), expected), rel=1e-6)
+    assert np.abs(world.angular_velocities[upper]).max() < 1e-6 * expected / SIZE
+    assert np.abs(v[:, 2]).max() < 1e-6 * expected
+    assert len(np.unique(world.fragment_labels()[upper])) == 1

@@ -224,11 +224,14 @@ void face_manifold(const BodyView& ref, int ref_face, const BodyView& inc, int s
     const double gap = n.dot(p) - d;
     out.min_gap = std::min(out.min_gap, gap);
     if (gap > alert) continue;
-    // Distinct ids: clipped vertices on the same features coincide within band.
+    // Distinct points: clipped vertices on the same features, or at the same place (coincident
+    // faces clip to repeated corners named by different features), coincide within band.
     const uint64_t id = feature_id(p);
+    const Vec3 midway = p - 0.5 * gap * n;
     bool duplicate = false;
-    for (int m = 0; m < num_candidates; ++m) duplicate = duplicate || candidates[m].id == id;
-    if (!duplicate) candidates[num_candidates++] = {p - 0.5 * gap * n, gap, id};
+    for (int m = 0; m < num_candidates; ++m)
+      duplicate = duplicate || candidates[m].id == id || (candidates[m].point - midway).squaredNorm() <= band * band;
+    if (!duplicate) candidates[num_candidates++] = {midway, gap, id};
   }
   // An overlap area only for a face-face contact (at least 3 points within alert).
   out.area = num_candidates >= 3 ? std::abs(out.area) : 0.0;

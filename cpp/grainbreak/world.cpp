@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <numeric>
 #include <unordered_map>
 
 namespace grainbreak {
@@ -239,9 +240,20 @@ void World::assemble(const std::vector<Pose>& poses, const std::vector<InverseMa
   // Points that two subgrains of one fragment share with the same other fragment (a grain's
   // corner resting on a plate is a vertex of several of its tetrahedra) are one contact: keep the
   // first, since the fragment moves rigidly. Only scenes with bonds pay for this.
+  // At a point that several manifolds of one fragment pair share, the manifold with the most
+  // points decides the normal: subgrains that touch the other fragment only at a vertex or along
+  // an edge there (gap 0: a whole cone of normals separates them) would otherwise be given an
+  // inclined side face's normal and wedge a broken grain's fragments against sliding along the
+  // crack. Richer manifolds are assembled first (stable order, so the result is deterministic).
   const std::vector<int>& fragment = fragments();
   std::unordered_map<uint64_t, std::vector<int>> fragment_pair_rows;
-  for (size_t k = 0; k < manifolds_.size(); ++k) {
+  std::vector<int> order(manifolds_.size());
+  std::iota(order.begin(), order.end(), 0);
+  if (!bonds_.empty())
+    std::stable_sort(order.begin(), order.end(),
+                     [&](int x, int y) { return manifolds_[x].count > manifolds_[y].count; });
+  std::vector<int> record_richness;
+  for (const int k : order) {
     const Manifold& m = manifolds_[k];
     const auto [a, b] = manifold_pairs_[k];
     const double mu = pair_friction(a, b);
@@ -263,9 +275,10 @@ void World::assemble(const std::vector<Pose>& poses, const std::vector<InverseMa
         bool duplicate = false;
         for (int k2 : *shared) {
           const ContactRecord& other = records_[k2];
+          if ((other.point - mp.point).norm() > same_point) continue;
           const double sign = fragment[other.body_a] == fragment[a] ? 1.0 : -1.0;
-          duplicate = duplicate || ((other.point - mp.point).norm() <= same_point &&
-                                    sign * other.normal.dot(m.normal) > 1.0 - 1e-9);
+          duplicate = duplicate || sign * other.normal.dot(m.normal) > 1.0 - 1e-9 ||
+                      record_richness[k2] > m.count;
         }
         if (duplicate) continue;
       }
@@ -273,7 +286,11 @@ void World::assemble(const std::vector<Pose>& poses, const std::vector<InverseMa
       if (!fill_row(row, a, b, C, mp.point, mp.gap, poses, inv)) continue;
       row.mu = mu;
       row.local = make_local_problem(row.local.W, row.mu);
-      if (shared) shared->push_back(int(records_.size()));
+      if (shared) {
+        shared->push_back(int(records_.size()));
+        record_richness.resize(records_.size() + 1);
+        record_richness[records_.size()] = m.count;
+      }
       // Warm start by feature identity from the last step's world impulse.
       const auto it = std::lower_bound(warm_.begin(), warm_.end(), std::make_pair(key, mp.feature_id),
                                        [](const WarmEntry& e, const std::pair<uint64_t, uint64_t>& kf) {
