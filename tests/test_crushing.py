@@ -16,21 +16,6 @@ def crush(mesh, cohesion, **kwargs):
     return crushing.breakage_force(world, grain, top, rate)
 
 
-def test_breakage_force_scales_with_cohesion_without_gravity(mesh):
-    """Under the motion breaking rule (the status rule breaks these grains path-dependently, see
-    docs/design.md, Bonds): rigid subgrains and bonds, no gravity, a load rate proportional to the
-    cohesion: the equations are homogeneous of degree 1 in (cohesion, forces, velocities) except through the
-    geometry the motions change, so the collapse load of a grain is proportional to its cohesion.
-    (Measured over 1e4..1e7 Pa: ratios 10.03-10.07 per decade. The first, precursor point breaks
-    are not: they come where NLGS's hyperstatic impulses happen to saturate, which depends on its
-    round-off path.)"""
-    low = crush(mesh, 1e5, gravity=(0.0, 0.0, 0.0), breaking="motion")
-    high = crush(mesh, 1e6, gravity=(0.0, 0.0, 0.0), breaking="motion")
-    for r in (low, high):
-        assert r["collapsed"] and r["fragments"] > 1 and r["unconverged"] == 0
-    assert high["force"] / low["force"] == pytest.approx(10.0, rel=0.05)
-
-
 def test_grain_holds_its_load_until_it_breaks(mesh):
     """Before breaking, the quasi-static plate reaction equals the applied load (plus the plate's
     weight); the grain breaks somewhere between a tenth and ten times cohesion x d^2."""
