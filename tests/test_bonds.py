@@ -72,7 +72,7 @@ def test_motion_rule_shear_breaks_at_ct_area_plus_bond_friction_times_normal_loa
     assert strength <= force[0] < strength + increment
 
 
-def tet_on_plate(cohesion_n, **world_args):
+def tet_on_plate(cohesion_n, cohesion_t=None, stiffness_n=None, **world_args):
     """One tetrahedron bonded by one face (3 bond points, area A) to a fixed plate; returns
     (world, tet, plate, face centroid, A)."""
     world = grainbreak.World(1e-3, gravity=(0, 0, 0), friction=0.5, tolerance=1e-10, max_iterations=100_000,
@@ -80,7 +80,7 @@ def tet_on_plate(cohesion_n, **world_args):
     plate = world.add_box((0, 0, -0.05), (0.5, 0.5, 0.05), fixed=True)
     vertices = np.array([[0, 0, 0], [SIZE, 0, 0], [0, SIZE, 0], [0.2 * SIZE, 0.3 * SIZE, SIZE]])
     tet = world.add_polyhedron(vertices, 2000.0)
-    world.add_bond(plate, tet, cohesion_n)
+    world.add_bond(plate, tet, cohesion_n, cohesion_t, stiffness_n)
     return world, tet, plate, vertices[:3].mean(axis=0), 0.5 * SIZE * SIZE
 
 
@@ -149,6 +149,148 @@ def test_status_rule_tension_guarantees(scene):
     assert world.bonds()["intact"][~at_interface].all()
     world.step(5)
     assert np.all(world.velocities[upper, 2] > 0)
+
+
+def test_elastic_bonds_break_the_hyperstatic_interface_at_cn_times_area():
+    """Elastic-brittle interface (stiffness per unit area k_n = 1e8 N/m^3, k_t = k_n / 2.5; the
+    cubes' own bonds rigid): the 2x2-cell tension test, which the status rule breaks at 19 % of
+    c_n A with rigid bonds, breaks at c_n A under the same status rule, every interface point in
+    the same step. The joints make the impulses unique: the locked-rotation upper cube translates,
+    each point carries k_n S delta, proportional to its area S."""
+    cn = 2e4
+    world, lower, upper, interface = scenes.bonded_blocks(SIZE, cohesion_n=cn, cells=2, tolerance=1e-8,
+                                                          max_iterations=100_000, stiffness_n=1e8)
+    assert world.breaking == "status"
+    lock_rotations(world, upper)
+    b = world.bonds()
+    at_interface = np.isin(b["bond"], interface)
+    np.testing.assert_array_equal(b["stiffness_n"][at_interface], 1e8)
+    np.testing.assert_array_equal(b["stiffness_t"][at_interface], 1e8 / 2.5)
+    assert np.isinf(b["stiffness_n"][~at_interface]).all()
+    increment = 0.005 * cn * AREA
+    k, force = load_until_break(world, upper, interface, lambda k: (0, 0, (k + 0.37) * increment), 400)
+    assert k is not None
+    assert cn * AREA <= force[2] < cn * AREA + increment
+    assert not world.bonds()["intact"][at_interface].any()
+
+
+@pytest.mark.parametrize("load", ["tension", "shear", "shear under compression"])
+def test_elastic_bonds_break_one_face_at_its_strength_under_the_status_rule(load):
+    """One face (3 points) pulled through its centroid, rotations free, under the status rule:
+    with rigid bonds it breaks at 43 % of c_n A (test_status_rule_tension_guarantees); with
+    elastic joints (k_n = 1e8 N/m^3) its impulses are unique (no tangential impulse under a normal
+    pull), and it breaks at c_n A in tension and at c_t A + mu_b N in shear, all three points in
+    the same step."""
+    cn, ct = 2e4, 1e4
+    world, tet, _, centroid, area = tet_on_plate(cn, ct, stiffness_n=1e8)
+    N = 0.5 * cn * area if load == "shear under compression" else 0.0
+    strength = cn * area if load == "tension" else ct * area + (ct / cn) * N
+    increment = 0.005 * strength
+    for k in range(1, 400):
+        force = (k + 0.41) * increment
+        f = np.array([0.0, 0.0, force]) if load == "tension" else np.array([force, 0.0, -N])
+        world.apply_force(tet, f, np.cross(centroid - world.positions[tet], f))
+        newly = step_checking_status_rule(world, [0])
+        if newly.any():
+            break
+    assert newly.all()
+    assert strength <= force < strength + increment
+
+
+def cube_on_plate(stiffness_n, reverse=False):
+    """A cube of 6 tetrahedra (bonded together, rigid, 500 x stronger) bonded by 2 triangles
+    (6 points) to a fixed plate; ``reverse`` adds the tetrahedra in the opposite order (so the
+    bond rows too). Returns (world, cube bodies, interface bonds)."""
+    world = grainbreak.World(1e-3, gravity=(0, 0, 0), friction=0.5, tolerance=1e-10, max_iterations=100_000)
+    plate = world.add_box((0.05, 0.05, -0.05), (0.5, 0.5, 0.05), fixed=True)
+    tets = scenes.cube_tetrahedra((0, 0, 0), SIZE)
+    cube = [world.add_polyhedron(t, 2000.0) for t in (tets[::-1] if reverse else tets)]
+    for i in cube:
+        for j in cube:
+            if i < j:
+                scenes._bond_if_shared(world, i, j, 1e7, None)
+    interface = [k for k in (scenes._bond_if_shared(world, plate, t, 2e4, None, stiffness_n) for t in cube)
+                 if k is not None]
+    assert len(interface) == 2
+    return world, cube, interface
+
+
+def test_elastic_bond_extension_and_load_share_against_hand_calculation():
+    """Constant pull F = 0.3 c_n A through the cube's centre, well below its strength: the cube
+    settles at the elastic extension delta = F / (k_n A) (the 6 joints in parallel, each
+    k_n S with S = A/6), every point carries the same share F S / A whatever order the rows come
+    in; with rigid bonds the same two worlds give NLGS's path-dependent shares instead."""
+    F, kn = 0.3 * 2e4 * AREA, 1e8
+    shares = {}
+    for stiffness in (kn, None):
+        for reverse in (False, True):
+            world, cube, interface = cube_on_plate(stiffness, reverse)
+            z0 = world.positions[cube, 2].copy()
+            for body in cube:
+                world.apply_force(body, (0, 0, F / len(cube)))
+            world.step(300)
+            b = world.bonds()
+            at = np.isin(b["bond"], interface)
+            order = np.lexsort(b["point"][at].T)  # the same physical points in both worlds
+            shares[stiffness, reverse] = (b["impulse"][at][order, 2] / (-F * world.dt * b["area"][at][order] / AREA))
+            if stiffness is not None:
+                np.testing.assert_allclose(world.positions[cube, 2] - z0, F / (kn * AREA), rtol=1e-6)
+                np.testing.assert_allclose(b["impulse"][at][:, :2], 0, atol=1e-9 * F * world.dt)
+    for reverse in (False, True):
+        np.testing.assert_allclose(shares[kn, reverse], 1.0, rtol=1e-6)
+    # The rigid interface is hyperstatic: unequal shares, depending on the row order.
+    assert np.ptp(shares[None, False]) > 0.1
+    assert np.abs(shares[None, False] - shares[None, True]).max() > 0.1
+
+
+def test_elastic_joint_is_elastic_in_compression_and_recovers():
+    """Pushed with F well inside the Mohr-Coulomb limits, then released: the joint shortens by
+    F / (k_n A) and returns to its bonded length (no break, no drift)."""
+    F, kn = 0.3 * 2e4 * AREA, 1e8
+    world, cube, interface = cube_on_plate(kn)
+    z0 = world.positions[cube, 2].copy()
+    for body in cube:
+        world.apply_force(body, (0, 0, -F / len(cube)))
+    world.step(300)
+    np.testing.assert_allclose(world.positions[cube, 2] - z0, -F / (kn * AREA), rtol=1e-6)
+    for body in cube:
+        world.apply_force(body, (0, 0, 0))
+    world.step(300)
+    np.testing.assert_allclose(world.positions[cube, 2] - z0, 0, atol=1e-6 * F / (kn * AREA))
+    assert world.bonds()["intact"].all()
+
+
+def cube_mesh():
+    """The 6 Kuhn tetrahedra of a cube as a TetMesh."""
+    from grainbreak.meshing import TetMesh
+
+    tets = scenes.cube_tetrahedra((0, 0, 0), SIZE)
+    points, index = np.unique(tets.reshape(-1, 3), axis=0, return_inverse=True)
+    cells = index.reshape(-1, 4)
+    for c in cells:  # positive orientation
+        p = points[c]
+        if np.linalg.det(p[1:] - p[0]) < 0:
+            c[[0, 1]] = c[[1, 0]]
+    return TetMesh(points, cells)
+
+
+def test_add_grain_elastic_stiffness_from_young_modulus():
+    """k_n = E / L with L the distance between the two subgrains' centroids, k_t = k_n / (2 (1 + nu))."""
+    E, nu = 3e9, 0.2
+    world = grainbreak.World(1e-4)
+    mesh = cube_mesh()
+    _, bodies = world.add_grain(mesh, 2600.0, 1e5, young_modulus=E, poisson_ratio=nu)
+    b = world.bonds()
+    centroids = mesh.points[mesh.tets].mean(axis=1)
+    position = {int(body): t for t, body in enumerate(bodies)}
+    L = np.linalg.norm(centroids[[position[i] for i in b["body_a"]]] - centroids[[position[i] for i in b["body_b"]]],
+                       axis=1)
+    assert world.num_bonds > 0
+    np.testing.assert_allclose(b["stiffness_n"], E / L, rtol=1e-12)
+    np.testing.assert_allclose(b["stiffness_t"], E / L / (2 * (1 + nu)), rtol=1e-12)
+    rigid = grainbreak.World(1e-4)
+    rigid.add_grain(mesh, 2600.0, 1e5)
+    assert np.isinf(rigid.bonds()["stiffness_n"]).all()
 
 
 def test_broken_bonds_never_heal_and_pair_becomes_frictional_contact():
@@ -261,6 +403,20 @@ class TestBadInput:
         assert grainbreak.World(1e-3).breaking == "status"
         with pytest.raises(ValueError, match="breaking must be 'status' or 'motion', got 'stress'"):
             grainbreak.World(1e-3, breaking="stress")
+
+    def test_stiffness_values(self):
+        world, a, b = self.world_with_two_tets()
+        for kn, kt, word in [(0.0, None, "stiffness_n"), (-1e9, None, "stiffness_n"), (np.nan, None, "stiffness_n"),
+                             (np.inf, None, "stiffness_n"), (1e9, 0.0, "stiffness_t"), (1e9, np.nan, "stiffness_t"),
+                             (None, 1e9, "stiffness_t given without stiffness_n")]:
+            with pytest.raises(ValueError, match=rf"add_bond\({a}, {b}\): {word}"):
+                world.add_bond(a, b, 1e3, stiffness_n=kn, stiffness_t=kt)
+        assert world.num_bonds == 0
+        for E, nu, word in [(0.0, 0.25, "young_modulus"), (np.nan, 0.25, "young_modulus"), (1e9, 0.5001, "poisson_ratio"),
+                            (1e9, -1.0, "poisson_ratio"), (1e9, np.nan, "poisson_ratio")]:
+            with pytest.raises(ValueError, match=rf"add_grain: {word}"):
+                world.add_grain(cube_mesh(), 2600.0, 1e5, young_modulus=E, poisson_ratio=nu)
+        assert world.num_bodies == 2
 
     def test_bodies_sharing_no_face(self):
         world, a, b = self.world_with_two_tets()

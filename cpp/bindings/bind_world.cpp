@@ -3,6 +3,7 @@
 #include <pybind11/numpy.h>
 #include <pybind11/stl.h>
 
+#include <cmath>
 #include <cstdio>
 
 #include "bindings.hpp"
@@ -265,22 +266,25 @@ void bind_world(py::module_& m) {
           py::arg("body"), "Polygonal faces of a body (lists of indices into body_vertices, CCW from outside).")
       .def(
           "add_bond",
-          [](World& w, int a, int b, py::object cn, py::object ct) {
+          [](World& w, int a, int b, py::object cn, py::object ct, std::optional<double> kn, std::optional<double> kt) {
             if (cn.is_none())
               throw InputError("add_bond(" + std::to_string(a) + ", " + std::to_string(b) +
                                "): cohesion_t given without cohesion_n (cohesion_n is required)");
-            return w.add_bond(a, b, cn.cast<double>(), ct.is_none() ? -1.0 : ct.cast<double>());
+            return w.add_bond(a, b, cn.cast<double>(), ct.is_none() ? -1.0 : ct.cast<double>(), kn, kt);
           },
           py::arg("body_a"), py::arg("body_b"), py::arg("cohesion_n"), py::arg("cohesion_t") = py::none(),
+          py::arg("stiffness_n") = py::none(), py::arg("stiffness_t") = py::none(),
           "Mohr-Coulomb cohesive bond on the face two bodies share (found geometrically; ValueError if "
           "none). cohesion_n: tensile strength (Pa); cohesion_t: shear strength at zero normal stress "
           "(Pa, default cohesion_n). One bond point per vertex of the shared face, each with its share "
-          "of the area. Returns the bond index.")
+          "of the area. stiffness_n, stiffness_t: normal and tangential stiffness per unit area (N/m^3) "
+          "of an elastic-brittle bond; None: rigid (the default); stiffness_t defaults to "
+          "stiffness_n / 2.5 (Poisson ratio 0.25). Returns the bond index.")
       .def(
           "bonds",
           [](const World& w) {
             std::vector<int> bond, a, b;
-            std::vector<double> area;
+            std::vector<double> area, kn, kt;
             std::vector<bool> intact;
             std::vector<int8_t> status;
             std::vector<Vec3> point, impulse, normal;
@@ -296,6 +300,8 @@ void bind_world(py::module_& m) {
                 point.push_back(0.5 * (sa.position + Ra * p.local_a + sb.position + Rb * p.local_b));
                 normal.push_back(Ra * bd.normal_a);
                 area.push_back(p.area);
+                kn.push_back(bd.elastic() ? bd.stiffness_n : INFINITY);
+                kt.push_back(bd.elastic() ? bd.stiffness_t : INFINITY);
                 intact.push_back(p.intact);
                 status.push_back(int8_t(p.status));
                 impulse.push_back(p.impulse);
@@ -317,12 +323,15 @@ void bind_world(py::module_& m) {
             d["point"] = P;
             d["normal"] = N;
             d["area"] = py::array_t<double>(n, area.data());
+            d["stiffness_n"] = py::array_t<double>(n, kn.data());
+            d["stiffness_t"] = py::array_t<double>(n, kt.data());
             d["intact"] = ok;
             d["impulse"] = I;
             d["status"] = py::array_t<int8_t>(n, status.data());
             return d;
           },
-          "Bond points: bond, body_a, body_b, point (world), normal (A to B), area S (m^2), intact, "
+          "Bond points: bond, body_a, body_b, point (world), normal (A to B), area S (m^2), stiffness_n and "
+          "stiffness_t (N/m^3, inf for a rigid bond), intact, "
           "impulse (world, N s, on B) and status (0 open, 1 stick, 2 slide) of the last step.")
       .def("break_bond", &World::break_bond, py::arg("bond"),
            "Breaks every point of a bond by hand (irreversible).")

@@ -24,6 +24,10 @@ struct Bond {
   double cohesion_n = 0;          // tensile strength c_n, Pa
   double cohesion_t = 0;          // shear strength at zero normal stress c_t, Pa
   double area = 0;                // shared face area A
+  // Elastic-brittle bond (docs/design.md, Bonds): normal and tangential stiffness per unit area,
+  // N/m^3; 0 for a rigid bond (the default, the paper's model).
+  double stiffness_n = 0, stiffness_t = 0;
+  bool elastic() const { return stiffness_n > 0; }
   std::vector<BondPoint> points;
   int intact_points() const {
     int n = 0;

@@ -36,6 +36,12 @@ double nlgs_error(const std::vector<ContactRow>& rows, const std::vector<Vec6>& 
       u += ub;
       point_speed2 += ub.squaredNorm();
     }
+    // Elastic bond point: the law holds on the compliant velocity u~ = u + C r.
+    if (row.shift != 0) {
+      const Vec3 joint = joint_velocity(row, row.r);
+      u += joint;
+      point_speed2 += joint.squaredNorm();
+    }
     carried += point_speed2;
     // Bond point: the residual is taken on the shifted impulse r~ = r + s e_n (MODEL.md §6); the
     // scale uses the physical r and q, since a strong bond's s would otherwise dominate it and
@@ -90,6 +96,8 @@ NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const
       if (row.shift == 0) {
         row.status = solve_local_coulomb(row.local, qloc, r, row.slip_rate);
       } else {
+        // Bond point: shifted impulse r~ = r + s e_n; an elastic one's compliant velocity u + C r.
+        qloc += joint_velocity(row, row.r);
         qloc -= row.shift * row.local.W.col(0);
         row.status = solve_local_coulomb(row.local, qloc, r, row.slip_rate);
         r[0] -= row.shift;

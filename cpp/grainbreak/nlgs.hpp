@@ -20,6 +20,9 @@ struct ContactRow {
   ContactStatus status = ContactStatus::open;
   Mat3 basis;                 // rows n, t1, t2 (world)
   Mat3 arm_a, arm_b;          // rows ra x n, ra x t1, ra x t2 (and rb x ...)
+  // Elastic bond point: the compliance C = diag(c_n, c_t, c_t) of its joint (s/kg); the local
+  // problem is then u~ = u + C r = (W + C) r + q, local.W holding W + C. 0 otherwise.
+  double compliance_n = 0, compliance_t = 0;
   LocalProblem local;         // Delassus block W of this point (local.W) and what its solve reuses
   double slip_rate = 0;       // warm start of the slide solve
   double mu = 0;              // friction (bond: c_t / c_n); set before local = make_local_problem(W, mu)
@@ -44,6 +47,11 @@ inline Vec3 local_velocity(const ContactRow& row, const std::vector<Vec6>& v) {
   if (row.a_moves) u += velocity_from_a(row, v[row.a]);
   if (row.b_moves) u += velocity_from_b(row, v[row.b]);
   return u;
+}
+
+// C r: the velocity an elastic bond point's joint compliance adds to u (zero for other points).
+inline Vec3 joint_velocity(const ContactRow& row, const Vec3& r) {
+  return Vec3(row.compliance_n * r[0], row.compliance_t * r[1], row.compliance_t * r[2]);
 }
 
 // The point's local impulse r as a world impulse on body b (body a gets its opposite).

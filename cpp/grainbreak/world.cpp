@@ -207,7 +207,7 @@ bool World::fill_row(ContactRow& row, int a, int b, const Mat3& C, const Vec3& p
 }
 
 void World::assemble_bonds(const std::vector<Pose>& poses, const std::vector<InverseMass>& inv) {
-  const double h = settings_.dt;
+  const double h = settings_.dt, theta = settings_.theta;
   bond_rows_.clear();
   for (size_t k = 0; k < bonds_.size(); ++k) {
     Bond& bond = bonds_[k];
@@ -230,6 +230,18 @@ void World::assemble_bonds(const std::vector<Pose>& poses, const std::vector<Inv
         // Intact: tension up to c_n S and the cone |tau| <= c_t + (c_t/c_n) sigma, on shifted variables.
         row.shift = bond.cohesion_n * bp.area * h;
         row.mu = bond.cohesion_t / bond.cohesion_n;
+        if (bond.elastic()) {
+          // Elastic joint r = -h k S delta_end, delta_end = delta_m + theta h u, with delta_m the
+          // material points' relative displacement (0 at bonding): u + C r + delta_m/(theta h) = 0,
+          // C = 1/(k S theta h^2). The same law then holds on u~ = (W + C) r + q + delta_m/(theta h).
+          const double per_stiffness = 1.0 / (bp.area * theta * h * h);
+          row.compliance_n = per_stiffness / bond.stiffness_n;
+          row.compliance_t = per_stiffness / bond.stiffness_t;
+          row.local.W.diagonal() += Vec3(row.compliance_n, row.compliance_t, row.compliance_t);
+          const Vec3 bias = C.transpose() * (xb - xa) / (theta * h);
+          row.q += bias - row.bias;
+          row.bias = bias;
+        }
       } else {
         row.mu = mu_broken;
       }
@@ -297,7 +309,8 @@ void World::assemble(const std::vector<Pose>& poses, const std::vector<InverseMa
   }
 }
 
-int World::add_bond(int body_a, int body_b, double cohesion_n, double cohesion_t) {
+int World::add_bond(int body_a, int body_b, double cohesion_n, double cohesion_t, std::optional<double> stiffness_n,
+                    std::optional<double> stiffness_t) {
   check(body_a);
   check(body_b);
   const std::string what = "add_bond(" + std::to_string(body_a) + ", " + std::to_string(body_b) + ")";
@@ -307,6 +320,12 @@ int World::add_bond(int body_a, int body_b, double cohesion_n, double cohesion_t
   if (cohesion_t < 0) cohesion_t = cohesion_n;
   if (!(cohesion_t > 0) || !std::isfinite(cohesion_t))
     throw InputError(what + ": cohesion_t must be finite and > 0, got " + std::to_string(cohesion_t));
+  if (stiffness_t && !stiffness_n)
+    throw InputError(what + ": stiffness_t given without stiffness_n (an elastic bond needs stiffness_n)");
+  if (stiffness_n && !stiffness_t) stiffness_t = *stiffness_n / 2.5;
+  for (const auto& [name, k] : {std::pair{"stiffness_n", stiffness_n}, std::pair{"stiffness_t", stiffness_t}})
+    if (k && (!(*k > 0) || !std::isfinite(*k)))
+      throw InputError(what + ": " + name + " must be finite and > 0 (N/m^3), got " + std::to_string(*k));
   const auto pose_of = [&](int i) {
     Pose p;
     p.x = states_[i].position;
@@ -327,6 +346,8 @@ int World::add_bond(int body_a, int body_b, double cohesion_n, double cohesion_t
   bond.cohesion_n = cohesion_n;
   bond.cohesion_t = cohesion_t;
   bond.area = area;
+  bond.stiffness_n = stiffness_n.value_or(0.0);
+  bond.stiffness_t = stiffness_t.value_or(0.0);
   // Cohesion is shared by area: each of the k points carries S = A / k.
   for (const Vec3& x : polygon) {
     BondPoint bp;

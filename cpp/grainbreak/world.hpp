@@ -1,6 +1,7 @@
 // The World: bodies, contact detection and the Moreau-Jean time step (MODEL.md §2-§4, §6).
 #pragma once
 #include <map>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -69,8 +70,12 @@ class World {
   void apply_force(int body, const Vec3& force, const Vec3& torque);
   void set_solver(double tolerance, int max_iterations);
 
-  // Bonds: bodies must share a face (found geometrically); c_t < 0 means c_t = c_n. Returns the bond index.
-  int add_bond(int body_a, int body_b, double cohesion_n, double cohesion_t);
+  // Bonds: bodies must share a face (found geometrically); c_t < 0 means c_t = c_n. Stiffnesses
+  // per unit area (N/m^3) make the bond elastic-brittle; none: rigid (the default); k_t alone is
+  // an error, k_n alone gives k_t = k_n / 2.5 (an isotropic material of Poisson ratio 0.25).
+  // Returns the bond index.
+  int add_bond(int body_a, int body_b, double cohesion_n, double cohesion_t,
+               std::optional<double> stiffness_n = std::nullopt, std::optional<double> stiffness_t = std::nullopt);
   const std::vector<Bond>& bonds() const { return bonds_; }
   void break_bond(int bond);  // by hand: every point of the bond becomes a plain Coulomb point
   // Fragment label of every body (connected by intact bond points).

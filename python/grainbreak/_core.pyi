@@ -32,9 +32,9 @@ class World:
         """
     def __len__(self) -> int:
         ...
-    def add_bond(self, body_a: typing.SupportsInt | typing.SupportsIndex, body_b: typing.SupportsInt | typing.SupportsIndex, cohesion_n: typing.Any, cohesion_t: typing.Any = None) -> int:
+    def add_bond(self, body_a: typing.SupportsInt | typing.SupportsIndex, body_b: typing.SupportsInt | typing.SupportsIndex, cohesion_n: typing.Any, cohesion_t: typing.Any = None, stiffness_n: typing.SupportsFloat | typing.SupportsIndex | None = None, stiffness_t: typing.SupportsFloat | typing.SupportsIndex | None = None) -> int:
         """
-        Mohr-Coulomb cohesive bond on the face two bodies share (found geometrically; ValueError if none). cohesion_n: tensile strength (Pa); cohesion_t: shear strength at zero normal stress (Pa, default cohesion_n). One bond point per vertex of the shared face, each with its share of the area. Returns the bond index.
+        Mohr-Coulomb cohesive bond on the face two bodies share (found geometrically; ValueError if none). cohesion_n: tensile strength (Pa); cohesion_t: shear strength at zero normal stress (Pa, default cohesion_n). One bond point per vertex of the shared face, each with its share of the area. stiffness_n, stiffness_t: normal and tangential stiffness per unit area (N/m^3) of an elastic-brittle bond; None: rigid (the default); stiffness_t defaults to stiffness_n / 2.5 (Poisson ratio 0.25). Returns the bond index.
         """
     def add_box(self, center: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], half_extents: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"], density: typing.Any = None, fixed: bool = False, velocity: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"] = ..., material: str = 'default') -> int:
         """
@@ -58,7 +58,7 @@ class World:
         """
     def bonds(self) -> dict:
         """
-        Bond points: bond, body_a, body_b, point (world), normal (A to B), area S (m^2), intact, impulse (world, N s, on B) and status (0 open, 1 stick, 2 slide) of the last step.
+        Bond points: bond, body_a, body_b, point (world), normal (A to B), area S (m^2), stiffness_n and stiffness_t (N/m^3, inf for a rigid bond), intact, impulse (world, N s, on B) and status (0 open, 1 stick, 2 slide) of the last step.
         """
     def break_bond(self, bond: typing.SupportsInt | typing.SupportsIndex) -> None:
         """
@@ -100,13 +100,13 @@ class World:
     def alert(self) -> float:
         ...
     @property
+    def angular_velocities(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 3]"]:
+        ...
+    @property
     def breaking(self) -> str:
         """
         The bond breaking rule: 'status' or 'motion'.
         """
-    @property
-    def angular_velocities(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 3]"]:
-        ...
     @property
     def dt(self) -> float:
         ...

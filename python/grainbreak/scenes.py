@@ -174,13 +174,14 @@ def cube_tetrahedra(origin, size):
 
 
 def bonded_blocks(size=0.1, cohesion_n=1e4, cohesion_t=None, cells=1, internal_factor=100.0, density=2000.0,
-                  dt=1e-3, friction=0.5, lower_fixed=True, **world_args):
+                  dt=1e-3, friction=0.5, lower_fixed=True, stiffness_n=None, stiffness_t=None, **world_args):
     """Two cubes stacked on z (lower one at z in [-size, 0]), each cut into cells^3 sub-cubes of 6
     tetrahedra (Kuhn), so that the interface z = 0 (area size^2) is split into 2 cells^2 triangles.
 
-    Tetrahedra inside each cube are bonded with ``internal_factor`` times the cohesion; the two
-    cubes are bonded across the interface with ``cohesion_n`` / ``cohesion_t``. Gravity is off
-    unless given. Returns (world, lower tets, upper tets, interface bond indices).
+    Tetrahedra inside each cube are bonded with ``internal_factor`` times the cohesion (rigid
+    bonds); the two cubes are bonded across the interface with ``cohesion_n`` / ``cohesion_t``,
+    elastic-brittle if ``stiffness_n`` / ``stiffness_t`` (N/m^3) are given (World.add_bond).
+    Gravity is off unless given. Returns (world, lower tets, upper tets, interface bond indices).
     """
     world_args.setdefault("gravity", (0.0, 0.0, 0.0))
     world = World(dt, friction=friction, **world_args)
@@ -199,15 +200,15 @@ def bonded_blocks(size=0.1, cohesion_n=1e4, cohesion_t=None, cells=1, internal_f
     interface = []
     for i in lower:
         for j in upper:
-            k = _bond_if_shared(world, i, j, cohesion_n, cohesion_t) if near(i, j) else None
+            k = _bond_if_shared(world, i, j, cohesion_n, cohesion_t, stiffness_n, stiffness_t) if near(i, j) else None
             if k is not None:
                 interface.append(k)
     return world, lower, upper, interface
 
 
-def _bond_if_shared(world, i, j, cohesion_n, cohesion_t):
+def _bond_if_shared(world, i, j, cohesion_n, cohesion_t, stiffness_n=None, stiffness_t=None):
     try:
-        return world.add_bond(i, j, cohesion_n, cohesion_t)
+        return world.add_bond(i, j, cohesion_n, cohesion_t, stiffness_n, stiffness_t)
     except ValueError as exc:
         if "share no face" in str(exc):
             return None

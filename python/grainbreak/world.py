@@ -16,7 +16,7 @@ class World(_core.World):
         self._grains: list[np.ndarray] = []
 
     def add_grain(self, grain, density, cohesion_n, cohesion_t=None, friction=None, n_subgrains=12,
-                  material="grain", velocity=(0.0, 0.0, 0.0)):
+                  material="grain", velocity=(0.0, 0.0, 0.0), young_modulus=None, poisson_ratio=0.25):
         """Adds a breakable grain: tetrahedral subgrains glued by a bond on every shared interior face.
 
         grain: a :class:`grainbreak.meshing.TetMesh` (used as is) or #V by 3 polyhedron vertices
@@ -24,6 +24,10 @@ class World(_core.World):
         cohesion_n, cohesion_t (Pa, default cohesion_n): the bonds' Mohr-Coulomb strengths;
         friction: Coulomb coefficient between bodies of ``material`` (subgrain-subgrain contacts and
         broken bond points), default the World's friction.
+        young_modulus (Pa): makes the bonds elastic-brittle (docs/design.md, Bonds), each with the
+        stiffness per unit area of the material between the two subgrains' centroids, a distance L
+        apart: k_n = E / L, k_t = k_n / (2 (1 + poisson_ratio)). None: rigid bonds (the default,
+        the paper's model).
 
         Returns (grain id, body indices #T).
         """
@@ -31,14 +35,23 @@ class World(_core.World):
 
         if cohesion_n is None:
             raise ValueError("add_grain: cohesion_n is required (cohesion_t alone is not a Mohr-Coulomb bond)")
+        if young_modulus is not None and not (np.isfinite(young_modulus) and young_modulus > 0):
+            raise ValueError(f"add_grain: young_modulus must be finite and > 0 (Pa), got {young_modulus}")
+        if not (np.isfinite(poisson_ratio) and -1.0 < poisson_ratio <= 0.5):
+            raise ValueError(f"add_grain: poisson_ratio must be in (-1, 0.5], got {poisson_ratio}")
         mesh = grain if isinstance(grain, TetMesh) else mesh_polyhedron(np.asarray(grain, dtype=float), n_subgrains)
         if friction is not None:
             self.set_pair_friction(material, material, friction)
         bodies = np.array([self.add_polyhedron(mesh.tet_vertices(t), density, velocity=velocity, material=material)
                            for t in range(mesh.n_tets)], dtype=np.int64)
         pairs, _ = interior_faces(mesh)
+        centroids = self.positions[bodies]
         for s, t in pairs:
-            self.add_bond(int(bodies[s]), int(bodies[t]), cohesion_n, cohesion_t)
+            stiffness_n = stiffness_t = None
+            if young_modulus is not None:
+                stiffness_n = young_modulus / float(np.linalg.norm(centroids[t] - centroids[s]))
+                stiffness_t = stiffness_n / (2.0 * (1.0 + poisson_ratio))
+            self.add_bond(int(bodies[s]), int(bodies[t]), cohesion_n, cohesion_t, stiffness_n, stiffness_t)
         self._grains.append(bodies)
         return len(self._grains) - 1, bodies
 
