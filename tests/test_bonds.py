@@ -219,7 +219,8 @@ def test_elastic_bond_extension_and_load_share_against_hand_calculation():
     """Constant pull F = 0.3 c_n A through the cube's centre, well below its strength: the cube
     settles at the elastic extension delta = F / (k_n A) (the 6 joints in parallel, each
     k_n S with S = A/6), every point carries the same share F S / A whatever order the rows come
-    in; with rigid bonds the same two worlds give NLGS's path-dependent shares instead."""
+    in; with rigid bonds the same two worlds give NLGS's path-dependent shares instead. Sheared
+    by T with rotations locked, it slides elastically by T / (k_t A)."""
     F, kn = 0.3 * 2e4 * AREA, 1e8
     shares = {}
     for stiffness in (kn, None):
@@ -238,6 +239,16 @@ def test_elastic_bond_extension_and_load_share_against_hand_calculation():
                 np.testing.assert_allclose(b["impulse"][at][:, :2], 0, atol=1e-9 * F * world.dt)
     for reverse in (False, True):
         np.testing.assert_allclose(shares[kn, reverse], 1.0, rtol=1e-6)
+    # Sheared by T = 0.2 c_t A with rotations locked: it slides elastically by T / (k_t A).
+    world, cube, interface = cube_on_plate(kn)
+    lock_rotations(world, cube)
+    x0 = world.positions[cube].copy()
+    T = 0.2 * 2e4 * AREA
+    for body in cube:
+        world.apply_force(body, (T / len(cube), 0, 0))
+    world.step(300)
+    np.testing.assert_allclose((world.positions[cube] - x0)[:, 0], T / (kn / 2.5 * AREA), rtol=1e-6)
+    np.testing.assert_allclose((world.positions[cube] - x0)[:, 1:], 0, atol=1e-6 * T / (kn / 2.5 * AREA))
     # The rigid interface is hyperstatic: unequal shares, depending on the row order.
     assert np.ptp(shares[None, False]) > 0.1
     assert np.abs(shares[None, False] - shares[None, True]).max() > 0.1
