@@ -24,8 +24,8 @@ from grainbreak import scenes
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine import machine_name  # noqa: E402
 
-SCENE = Path(__file__).resolve().parents[1].parent / "shared" / "scenes" / "aqueduc_pr.npz"
-# LMGC90 on this machine, from ../shared/scenes/README.md (one run, 240 steps).
+SCENE = Path(__file__).resolve().parents[1] / "tests" / "data" / "scenes" / "aqueduc_pr.npz"
+# LMGC90 on this machine, from tests/data/scenes/README.md (one run, 240 steps).
 LMGC90 = {"ms_per_step": 958.0, "contacts": 4148, "sweeps": 226.7, "ns_per_update": 827.0}
 
 

@@ -1,4 +1,4 @@
-"""grainbreak's NLGS against Siconos' NSGS on the fclib problems in ../shared/fclib.
+"""grainbreak's NLGS against Siconos' NSGS on the fclib problems in tests/data/fclib.
 
     .venv/bin/python benchmarks/fclib_nlgs.py [--tolerances 1e-4 1e-8] [--max-sweeps 100000]
                                               [--repeats 3] [--no-siconos] [--fclib DIR]
@@ -132,7 +132,7 @@ def run_siconos(problems, tol: float, cap: int, repeats: int, tmp: Path) -> dict
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--fclib", type=Path, default=HERE.parent.parent / "shared" / "fclib")
+    ap.add_argument("--fclib", type=Path, default=HERE.parent / "tests" / "data" / "fclib")
     ap.add_argument("--tolerances", type=float, nargs="+", default=[1e-4, 1e-8])
     ap.add_argument("--max-sweeps", type=int, default=100000)
     ap.add_argument("--repeats", type=int, default=3)

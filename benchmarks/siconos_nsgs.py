@@ -31,8 +31,8 @@ SICONOS_FRICTION_3D_NSGS_ERROR_EVALUATION_LIGHT_WITH_FULL_FINAL = 2, evaluation 
 * after the loop it computes the full error once more (reported as dparam[SICONOS_DPARAM_RESIDU]).
 
 Checks done here: Siconos' reported residual equals our numpy measure of its r (2.91235e-07 both on
-a random 4-contact problem), and its sweep counts on ../shared/fclib equal the reference table in
-../shared/fclib/README.md exactly, at 1e-4 and 1e-8, so the text-file conversion loses nothing.
+a random 4-contact problem), and its sweep counts on tests/data/fclib equal the reference table in
+tests/data/fclib/README.md exactly, at 1e-4 and 1e-8, so the text-file conversion loses nothing.
 
 So (1) Siconos' sweep count is the first sweep at which BOTH the light error is below the working
 tolerance and the full error is below the tolerance; a solver that evaluates the full error after

@@ -3,12 +3,10 @@ import pathlib
 import pytest
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
-SHARED = REPO.parent / "shared"
+DATA = REPO / "tests" / "data"
 
 
 @pytest.fixture
-def shared_dir():
-    """The project's shared data folder (../shared beside the checkout)."""
-    if not SHARED.is_dir():
-        pytest.skip(f"shared data folder not found at {SHARED}")
-    return SHARED
+def data_dir():
+    """The test data in the repository (tests/data: fclib problems, scenes)."""
+    return DATA

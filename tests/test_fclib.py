@@ -10,11 +10,10 @@ from grainbreak import FrictionProblem, _core, frictional_error
 from grainbreak.fclib import CSRMatrix, FclibFormatError
 
 EPS = np.finfo(float).eps
-FCLIB = Path(__file__).resolve().parents[1].parent / "shared" / "fclib"
-FILES = sorted(FCLIB.glob("*.hdf5")) if FCLIB.is_dir() else []
-needs_fclib = pytest.mark.skipif(not FILES, reason=f"fclib test problems not found in {FCLIB}")
+FCLIB = Path(__file__).resolve().parent / "data" / "fclib"
+FILES = sorted(FCLIB.glob("*.hdf5"))
 
-# Sweeps Siconos' NSGS needs to reach 1e-4 on these problems (shared/fclib/README.md). The same
+# Sweeps Siconos' NSGS needs to reach 1e-4 on these problems (tests/data/fclib/README.md). The same
 # Gauss-Seidel with an exact local solver and a per-sweep full error check reaches the same
 # error on the same iterates no later, so these are honest upper bounds.
 NSGS_SWEEPS_1E4 = {
@@ -69,7 +68,6 @@ def test_error_measure_accepts_dense_and_sparse_and_agrees_with_core():
 
 # ---------------------------------------------------------------- the reader
 
-@needs_fclib
 def test_reader_matches_raw_datasets():
     path = FCLIB / "NESpheres_10_1.hdf5"
     p = FrictionProblem.from_fclib(path)
@@ -258,7 +256,6 @@ def test_core_rejects_bad_arrays_directly():
 
 # ---------------------------------------------------------------- the real problems
 
-@needs_fclib
 def test_single_contact_problem_to_round_off():
     p = FrictionProblem.from_fclib(FCLIB / "FrictionContact3D_1c.hdf5")
     assert p.contacts == 1
@@ -266,7 +263,6 @@ def test_single_contact_problem_to_round_off():
     assert frictional_error(p.W, p.q, p.mu, r) <= 1e-14
 
 
-@needs_fclib
 @pytest.mark.parametrize("path", FILES, ids=lambda f: f.stem)
 def test_single_contact_subproblems_to_round_off(path):
     """Each contact alone (W_ii, q_i, mu_i), through the given-problem NLGS: one sweep, exact."""
@@ -280,7 +276,6 @@ def test_single_contact_subproblems_to_round_off(path):
         assert info["converged"] and info["iterations"] <= 1
 
 
-@needs_fclib
 @pytest.mark.parametrize("path", FILES, ids=lambda f: f.stem)
 def test_reported_error_is_the_independent_error_and_1e4_is_reached(path):
     p = FrictionProblem.from_fclib(path)
@@ -301,7 +296,6 @@ def test_reported_error_is_the_independent_error_and_1e4_is_reached(path):
         assert e2 > 1e-12
 
 
-@needs_fclib
 def test_warm_start_from_a_solution_needs_no_sweep():
     p = FrictionProblem.from_fclib(FCLIB / "KaplasTower-i1061-4.hdf5")
     r, _, info = p.solve(1e-6, 5000)
@@ -316,3 +310,9 @@ def test_warm_start_from_a_solution_needs_no_sweep():
 def test_package_exports():
     assert grainbreak.FrictionProblem is FrictionProblem
     assert grainbreak.frictional_error is frictional_error
+
+
+def test_test_data_is_in_the_repository():
+    """The problems ship with the repository (tests/data/fclib): nothing above skips on a fresh clone."""
+    assert len(FILES) == 16
+    assert (FCLIB / "NOTICE").is_file() and (FCLIB / "README.md").is_file()

@@ -9,11 +9,8 @@ from grainbreak import scenes
 
 
 @pytest.fixture
-def aqueduct(shared_dir):
-    path = shared_dir / "scenes" / "aqueduc_pr.npz"
-    if not path.exists():
-        pytest.skip(f"{path} not found")
-    return path
+def aqueduct(data_dir):
+    return data_dir / "scenes" / "aqueduc_pr.npz"
 
 
 def test_aqueduct_loads_with_lmgc90_settings(aqueduct):
