@@ -1,56 +1,159 @@
-"""Single-grain crushing (paper §3): the breakage force under a growing plate load."""
+"""Single-grain crushing (paper §3, Fig. 3): the protocol, the study, the CLI, bad input."""
+import csv
+import math
+
+import h5py
 import numpy as np
 import pytest
 
-from grainbreak import crushing, scenes
+from grainbreak import cli, crushing
+from grainbreak.grains import diameter
+from grainbreak.meshing import TetMesh, mesh_mass_properties
+from grainbreak.results import read_parameters, read_series
 
 
 @pytest.fixture(scope="module")
-def mesh():
-    return scenes.impact_grain_mesh()
+def quick():
+    return crushing.CrushingStudy.preset("quick")
 
 
-def crush(mesh, cohesion, **kwargs):
-    world, grain, top = scenes.grain_crushing(cohesion, mesh=mesh, **kwargs)
-    rate = crushing.default_load_rate(world, grain, cohesion)
-    return crushing.breakage_force(world, grain, top, rate)
+@pytest.fixture(scope="module")
+def grains(quick):
+    return quick.grains()
 
 
-def test_breakage_force_scales_with_cohesion_without_gravity(mesh):
-    """Rigid subgrains and bonds, no gravity, a load rate proportional to the cohesion: the
-    equations are homogeneous of degree 1 in (cohesion, forces, velocities) except through the
-    geometry the motions change, so the collapse load of a grain is proportional to its cohesion.
-    (Measured over 1e4..1e7 Pa: ratios 10.03-10.07 per decade. The first, precursor point breaks
-    are not: they come where NLGS's hyperstatic impulses happen to saturate, which depends on its
-    round-off path.)"""
-    low = crush(mesh, 1e5, gravity=(0.0, 0.0, 0.0))
-    high = crush(mesh, 1e6, gravity=(0.0, 0.0, 0.0))
-    for r in (low, high):
-        assert r["collapsed"] and r["fragments"] > 1 and r["unconverged"] == 0
-    assert high["force"] / low["force"] == pytest.approx(10.0, rel=0.05)
+@pytest.fixture(scope="module")
+def quick_table(quick, grains):
+    """The quick preset through the Python API, in this process (1 worker)."""
+    return crushing.study(grains, quick.cohesions, quick, workers=1, progress=False)
 
 
-def test_grain_holds_its_load_until_it_breaks(mesh):
-    """Before breaking, the quasi-static plate reaction equals the applied load (plus the plate's
-    weight); the grain breaks somewhere between a tenth and ten times cohesion x d^2."""
-    world, grain, top = scenes.grain_crushing(1e5, mesh=mesh)
-    rate = crushing.default_load_rate(world, grain, 1e5)
-    result = crushing.breakage_force(world, grain, top, rate)
-    plate_weight = world.masses[top] * 9.81
-    assert result["force"] == pytest.approx(result["load"] + plate_weight, rel=0.05)
-    d2 = np.max(np.ptp(mesh.points, axis=0)) ** 2
-    assert 0.1 * 1e5 * d2 < result["force"] < 10 * 1e5 * d2
-    assert result["broken"] > 0
+@pytest.fixture(scope="module")
+def cli_run(tmp_path_factory):
+    """The quick preset through the CLI, on 2 worker processes."""
+    out = tmp_path_factory.mktemp("crush")
+    table = cli.run_crush(cli_args(["--preset", "quick", "--out", str(out), "--workers", "2", "--no-progress"]))
+    return out, table
 
 
-def test_bad_load_rate_is_named():
-    world, grain, top = scenes.grain_crushing(1e5)
-    with pytest.raises(ValueError, match="load_rate"):
-        crushing.breakage_force(world, grain, top, 0.0)
+def cli_args(argv):
+    import argparse
+
+    parser = argparse.ArgumentParser()
+    cli.add_crush_parser(parser.add_subparsers(dest="command"))
+    return parser.parse_args(["crush", *argv])
 
 
-def test_a_grain_that_does_not_collapse_has_no_breakage_force(mesh):
-    """Stopped before collapse (here by max_steps), the result says so: no breakage force."""
-    world, grain, top = scenes.grain_crushing(1e5, mesh=mesh)
-    r = crushing.breakage_force(world, grain, top, 1.0, max_steps=50)  # 1 N/s: far from breaking
-    assert not r["collapsed"] and np.isnan(r["force"]) and r["peak"] > 0 and r["broken"] == 0
+def test_stable_face_holds_the_centre_of_mass_inside_its_support(grains):
+    """Set on its most stable face: three or more vertices on z = 0, the centre of mass above the
+    inside of their polygon (x = y = 0), volume unchanged."""
+    for mesh in grains:
+        _, centre, _ = mesh_mass_properties(mesh)
+        assert centre[:2] == pytest.approx([0.0, 0.0], abs=1e-12)
+        base = mesh.points[mesh.points[:, 2] < 1e-12 * diameter(mesh.points)][:, :2]
+        assert len(base) >= 3 and mesh.points[:, 2].min() == 0.0
+        # Inside the convex polygon of the base: the origin is on the same side of every hull edge.
+        angles = np.arctan2(base[:, 1], base[:, 0])
+        ring = base[np.argsort(angles)]
+        edges = np.roll(ring, -1, axis=0) - ring
+        side = edges[:, 0] * (-ring[:, 1]) - edges[:, 1] * (-ring[:, 0])
+        assert (side > 0).all()
+
+
+def test_reactions_equal_the_load_until_the_split(grains):
+    """Quasi-static: before the split, the upper plate's reaction is the applied load (its weight
+    compensated) within 1 %, the lower plate's is that plus the grain's weight."""
+    mesh = grains[0]
+    r = crushing.crush(mesh, 1e5, trace_every=50)
+    assert not r.censored and r.force == r.applied_at_split > 0 and not r.dynamic
+    t = r.trace
+    before = (t["step"] < r.split_step) & (t["load"] > 0.01 * r.force)
+    assert before.sum() > 10
+    weight = 2700.0 * mesh.volume * 9.81
+    np.testing.assert_allclose(t["upper"][before], t["load"][before], rtol=0.01)
+    np.testing.assert_allclose(t["lower"][before], t["load"][before] + weight, rtol=0.01)
+    assert r.peak_reaction == pytest.approx(r.applied_at_split, rel=0.01)
+    assert r.unconverged_steps == 0 and r.fragments >= 2 and 0 < r.broken_fraction < 1
+
+
+def test_enormous_cohesion_is_censored(grains):
+    """A grain with c = 1e12 Pa under at most 1e-8 c d^2 never splits: censored, no force number."""
+    mesh = grains[1]
+    c = 1e12
+    max_load = 1e-8 * c * diameter(mesh.points) ** 2
+    r = crushing.crush(mesh, c, load_rate=max_load / (300 * 2e-5), max_steps=300)
+    assert r.censored and math.isnan(r.force) and math.isnan(r.applied_at_split) and r.split_step == -1
+    assert r.held_load == pytest.approx(max_load, rel=1e-9)
+    assert r.fragments == 1 and r.broken_fraction == 0 and r.steps == 300
+
+
+def test_breakage_force_grows_with_cohesion(quick_table):
+    runs = quick_table.runs
+    assert not runs["censored"].any() and np.isfinite(runs["force"]).all()
+    low, high = (runs["force"][runs["cohesion"] == c] for c in sorted(set(runs["cohesion"])))
+    assert (high > low).all()
+    s = quick_table.summary
+    assert s["n"].tolist() == [3, 3] and (s["median"][1] > s["median"][0])
+
+
+def test_the_study_is_reproducible_whatever_the_workers(quick_table, cli_run):
+    """Same seed -> same table, bit for bit: 1 worker in this process against 2 through the CLI."""
+    _, table = cli_run
+    for name, column in quick_table.runs.items():
+        if name not in ("seconds", "cpu_seconds"):
+            np.testing.assert_array_equal(column, table.runs[name], err_msg=name)
+    for name, column in quick_table.summary.items():
+        np.testing.assert_array_equal(column, table.summary[name], err_msg=name)
+
+
+def test_cli_writes_readable_results(cli_run, quick):
+    out, table = cli_run
+    for name in ("results.h5", "runs.csv", "summary.csv", "fig3.png"):
+        assert (out / name).stat().st_size > 0, name
+    assert (out / "fig3.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    parameters = read_parameters(out / "results.h5")
+    assert parameters["n_grains"] == quick.n_grains and parameters["seed"] == quick.seed
+    runs = read_series(out / "results.h5", "runs")
+    assert len(runs["force"]) == 6
+    order = np.lexsort((runs["grain"], runs["cohesion"]))
+    np.testing.assert_array_equal(runs["force"][order], table.runs["force"])
+    with h5py.File(out / "results.h5") as h5:
+        assert h5.attrs["grainbreak_version"] and len(h5["grains"]) == 3 and len(h5["traces"]) == 6
+        trace = h5["traces/grain0_cohesion1"]
+        assert trace["load"].shape == trace["upper"].shape and trace["load"].shape[0] > 10
+    with open(out / "summary.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [float(r["cohesion"]) for r in rows] == list(quick.cohesions)
+    assert float(rows[1]["median"]) == table.summary["median"][1]
+
+
+def test_bad_input_is_named(grains, tmp_path):
+    mesh = grains[0]
+    with pytest.raises(ValueError, match="unknown preset 'huge'"):
+        crushing.CrushingStudy.preset("huge")
+    with pytest.raises(SystemExit):
+        cli.main(["crush", "--preset", "huge", "--out", str(tmp_path)])
+    for bad in (-1e5, 0.0, math.nan, math.inf):
+        with pytest.raises(ValueError, match="cohesion"):
+            crushing.crush(mesh, bad)
+    for bad in (-1.0, math.inf, math.nan):
+        with pytest.raises(ValueError, match="load_rate"):
+            crushing.crush(mesh, 1e5, bad)
+    with pytest.raises(ValueError, match="rate_coefficient"):
+        crushing.CrushingStudy(rate_coefficient=-1.0)
+    with pytest.raises(ValueError, match="cohesion -1"):
+        crushing.study([mesh], [1e4, -1.0], workers=1, progress=False)
+    with pytest.raises(ValueError, match="cohesions: the list is empty"):
+        crushing.CrushingStudy(cohesions=())
+    with pytest.raises(ValueError, match="grains: the list is empty"):
+        crushing.study([], [1e4], workers=1, progress=False)
+    with pytest.raises(ValueError, match="mesh: expected a grainbreak.meshing.TetMesh, got ndarray"):
+        crushing.crush(np.asarray(mesh.points), 1e5)
+    with pytest.raises(ValueError, match="grain 1: expected a grainbreak.meshing.TetMesh"):
+        crushing.study([mesh, "grain.msh"], [1e4], workers=1, progress=False)
+    with pytest.raises(ValueError, match="TetMesh: tet 0 is inverted"):
+        TetMesh(mesh.points, mesh.tets[:, [1, 0, 2, 3]])
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    with pytest.raises(ValueError, match="a_file/out: cannot create the output folder"):
+        crushing.study([mesh], [1e4], workers=1, progress=False, output=blocker / "out")

@@ -187,6 +187,16 @@ void bind_world(py::module_& m) {
           },
           "Contact points of the last step: body_a, body_b, point, normal (A to B), tangent1, tangent2, gap, "
           "impulse (n, t1, t2 in N s), status (0 open, 1 stick, 2 slide).")
+      .def_property(
+          "row_order_seed", [](const World& w) { return w.row_order_seed() < 0 ? py::object(py::none()) : py::int_(w.row_order_seed()); },
+          [](World& w, py::object seed) {
+            if (seed.is_none()) return w.set_row_order_seed(-1);
+            const long long s = seed.cast<long long>();
+            if (s < 0) throw InputError("World.row_order_seed must be None or an integer >= 0, got " + std::to_string(s));
+            w.set_row_order_seed(s);
+          },
+          "None (default): each step's rows are solved in assembly order; an integer >= 0: in a random order "
+          "drawn from (seed, step), the same on every platform (a robustness check of NLGS's path).")
       .def_property_readonly("solver_stats",
                              [](const World& w) {
                                const StepStats& s = w.stats();

@@ -345,6 +345,36 @@ const std::vector<int>& World::fragments() {
   return fragment_;
 }
 
+// With a row-order seed: permutes rows_ (Fisher-Yates on a splitmix64 stream of (seed, step), the
+// same on every platform) and returns the order (row i of the shuffled problem is old row
+// order[i]); without one, leaves rows_ as assembled and returns an empty order.
+std::vector<int> World::shuffle_rows() {
+  std::vector<int> order;
+  if (row_order_seed_ < 0 || rows_.size() < 2) return order;
+  uint64_t state = uint64_t(row_order_seed_) * 0x9E3779B97F4A7C15ull + uint64_t(step_count_);
+  const auto next = [&state]() {
+    uint64_t z = (state += 0x9E3779B97F4A7C15ull);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    return z ^ (z >> 31);
+  };
+  order.resize(rows_.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = int(i);
+  for (size_t i = order.size() - 1; i > 0; --i) std::swap(order[i], order[next() % (i + 1)]);
+  shuffled_.resize(rows_.size());
+  for (size_t i = 0; i < order.size(); ++i) shuffled_[i] = rows_[order[i]];
+  rows_.swap(shuffled_);
+  return order;
+}
+
+// Puts the solved rows back in assembly order (bond rows first, then contacts), as the output expects.
+void World::unshuffle_rows(const std::vector<int>& order) {
+  if (order.empty()) return;
+  shuffled_.resize(rows_.size());
+  for (size_t i = 0; i < order.size(); ++i) shuffled_[order[i]] = rows_[i];
+  rows_.swap(shuffled_);
+}
+
 const StepStats& World::step() {
   const double h = settings_.dt, theta = settings_.theta;
   const int n = num_bodies();
@@ -389,7 +419,9 @@ const StepStats& World::step() {
 
   // NLGS.
   const auto t_solve = Clock::now();
+  const std::vector<int> order = shuffle_rows();
   const NlgsResult res = solve_nlgs(rows_, velocities_, inv, settings_.solver);
+  unshuffle_rows(order);
   stats_.solver_seconds = seconds_since(t_solve);
   stats_.iterations = res.iterations;
   stats_.error = res.error;

@@ -56,6 +56,10 @@ class World {
   void impose_velocity(int body, const std::array<bool, 6>& imposed, const Vec6& value);
   void apply_force(int body, const Vec3& force, const Vec3& torque);
   void set_solver(double tolerance, int max_iterations);
+  // Solve each step's rows in a random order drawn from (seed, step) (a robustness check: how much
+  // of a result is NLGS's path); seed < 0 restores the assembly order (the default).
+  void set_row_order_seed(long long seed) { row_order_seed_ = seed; }
+  long long row_order_seed() const { return row_order_seed_; }
 
   // Bonds: bodies must share a face (found geometrically); c_t < 0 means c_t = c_n. Returns the bond index.
   int add_bond(int body_a, int body_b, double cohesion_n, double cohesion_t);
@@ -88,6 +92,8 @@ class World {
   void detect(const std::vector<Pose>& poses, double alert);
   void assemble(const std::vector<Pose>& poses, const std::vector<InverseMass>& inv);
   void assemble_bonds(const std::vector<Pose>& poses, const std::vector<InverseMass>& inv);
+  std::vector<int> shuffle_rows();
+  void unshuffle_rows(const std::vector<int>& order);
   bool fill_row(ContactRow& row, int a, int b, const Mat3& frame, const Vec3& point, double gap,
                 const std::vector<Pose>& poses, const std::vector<InverseMass>& inv) const;
 
@@ -121,6 +127,8 @@ class World {
   };
   std::vector<WarmEntry> warm_, warm_next_;
 
+  long long row_order_seed_ = -1;       // < 0: rows solved in assembly order
+  std::vector<ContactRow> shuffled_;   // work array of shuffle_rows
   mutable double default_alert_ = -1;  // the default alert, computed once per set of bodies
   StepStats stats_;
   double time_ = 0;

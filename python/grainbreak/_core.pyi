@@ -124,6 +124,14 @@ class World:
     def positions(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 3]"]:
         ...
     @property
+    def row_order_seed(self) -> typing.Any:
+        """
+        None (default): each step's rows are solved in assembly order; an integer >= 0: in a random order drawn from (seed, step), the same on every platform (a robustness check of NLGS's path).
+        """
+    @row_order_seed.setter
+    def row_order_seed(self, arg1: typing.Any) -> None:
+        ...
+    @property
     def solver_stats(self) -> dict:
         ...
     @property

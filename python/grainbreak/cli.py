@@ -1,4 +1,4 @@
-"""Command line: ``grainbreak demo`` (and ``python -m grainbreak demo``)."""
+"""Command line: ``grainbreak demo``, ``impact``, ``crush`` (and ``python -m grainbreak ...``)."""
 from __future__ import annotations
 
 import argparse
@@ -89,6 +89,80 @@ def run_impact(out_dir="out/impact", cohesions=(1e4, 1e5, 1e6), speed=2.0, durat
     print(f"VTK series in {out_dir}/ (impact_c*_bodies.pvd: colour by 'fragment'; *_bonds.pvd: 'intact', 'force')")
 
 
+def _numbers(text):
+    """Comma-separated numbers: a list of floats (argparse type)."""
+    try:
+        return [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+def add_crush_parser(sub):
+    """The ``crush`` subcommand: Fig. 3 of the paper (crushing.CrushingStudy)."""
+    from . import crushing
+
+    d = crushing.CrushingStudy()
+    crush = sub.add_parser(
+        "crush", help="single-grain crushing study: breakage force against cohesion (paper Fig. 3)",
+        description="Crushes grains of the paper's generator between two plates at several cohesions and writes "
+                    "results.h5 (every parameter, the grains' meshes, each run and its force-displacement trace), "
+                    "runs.csv, summary.csv and fig3.png into the output folder. Presets: paper (15 grains, "
+                    "1 ... 1e4 kPa, the paper's Fig. 3) and quick (3 grains, 10 and 1000 kPa, under a minute).")
+    crush.add_argument("--preset", default="paper", help="paper or quick (default paper); the options below override it")
+    crush.add_argument("--out", default="out/crush", help="output folder (default out/crush)")
+    crush.add_argument("--grains", type=int, help=f"number of grains per cohesion (paper: {d.n_grains})")
+    crush.add_argument("--cohesions", type=_numbers, help="cohesions in kPa, comma-separated (paper: 1,10,100,1000,10000)")
+    crush.add_argument("--seed", type=int, help=f"seed of the grain generator (default {d.seed})")
+    crush.add_argument("--subgrains", type=int, help=f"target number of tetrahedral subgrains per grain (default {d.n_subgrains})")
+    crush.add_argument("--rate", type=float, help="load rate coefficient in N/s per Pa of cohesion (m^2/s) for a "
+                       f"4 cm grain, scaled by (d / 4 cm)^2 (default {crushing.RATE_COEFFICIENT}; LMGC90: "
+                       f"{crushing.LMGC90_RATE_COEFFICIENT})")
+    crush.add_argument("--fixed-rate", type=float, help="load rate in N/s at every cohesion instead (not scaled with c)")
+    crush.add_argument("--dt", type=float, help=f"time step in s (default {d.dt:g})")
+    crush.add_argument("--tolerance", type=float, help=f"NLGS tolerance (default {crushing.DEFAULT_TOLERANCE:g})")
+    crush.add_argument("--rule", choices=("status", "motion"), help="bond breaking rule (default status: LMGC90's)")
+    crush.add_argument("--young-modulus", type=float, help="Pa: elastic-brittle bonds instead of rigid ones")
+    crush.add_argument("--shuffle-rows", action="store_true", help="solve each step's rows in a random order (robustness)")
+    crush.add_argument("--no-gravity", action="store_true", help="gravity off (default -9.81 m/s^2 along z)")
+    crush.add_argument("--uncompensated", action="store_true", help="do not compensate the upper plate's weight")
+    crush.add_argument("--workers", type=int, help="worker processes (default: every core)")
+    crush.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return crush
+
+
+def run_crush(args):
+    """Runs the crushing study of parsed ``crush`` arguments; prints the summary table."""
+    from . import crushing
+
+    overrides = {}
+    for key, name in (("grains", "n_grains"), ("seed", "seed"), ("subgrains", "n_subgrains"), ("rate", "rate_coefficient"),
+                      ("fixed_rate", "fixed_load_rate"), ("dt", "dt"), ("tolerance", "tolerance"), ("rule", "breaking"),
+                      ("young_modulus", "young_modulus")):
+        value = getattr(args, key)
+        if value is not None:
+            overrides[name] = value
+    if args.cohesions is not None:
+        overrides["cohesions"] = tuple(1e3 * c for c in args.cohesions)
+    if args.shuffle_rows:
+        overrides["shuffle_rows"] = True
+    if args.no_gravity:
+        overrides["gravity"] = (0.0, 0.0, 0.0)
+    if args.uncompensated:
+        overrides["compensate_plate_weight"] = False
+    parameters = crushing.CrushingStudy.preset(args.preset, **overrides)
+    t0 = time.perf_counter()
+    table = crushing.run_study(parameters, args.out, workers=args.workers, progress=not args.no_progress)
+    s = table.summary
+    print(f"grainbreak crush ({args.preset}): {len(table.runs['force'])} runs in {time.perf_counter() - t0:.1f} s "
+          f"({table.runs['cpu_seconds'].sum():.1f} CPU s of crushing)")
+    print(f"{'cohesion (kPa)':>14} {'n':>3} {'split':>5} {'dynamic':>7} {'mean (N)':>10} {'std (N)':>10} {'median (N)':>11}")
+    for k in range(len(s["cohesion"])):
+        print(f"{s['cohesion'][k] / 1e3:14g} {s['n'][k]:3d} {s['n_split'][k]:5d} {s['n_dynamic'][k]:7d} "
+              f"{s['mean'][k]:10.4g} {s['std'][k]:10.4g} {s['median'][k]:11.4g}")
+    print(f"files: {Path(args.out) / 'results.h5'}, runs.csv, summary.csv, fig3.png")
+    return table
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="grainbreak", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -99,11 +173,17 @@ def main(argv=None):
     impact = sub.add_parser("impact", help="breakable grains dropped on a plate, for three cohesions")
     impact.add_argument("--out", default="out/impact", help="output folder (default out/impact)")
     impact.add_argument("--speed", type=float, default=2.0, help="impact speed in m/s (default 2)")
+    add_crush_parser(sub)
     args = parser.parse_args(argv)
     if args.command == "demo":
         run_demo(out_dir=args.out, duration=args.duration, seed=args.seed)
     elif args.command == "impact":
         run_impact(out_dir=args.out, speed=args.speed)
+    elif args.command == "crush":
+        try:
+            run_crush(args)
+        except ValueError as exc:  # bad input: a usage error naming the culprit, not a traceback
+            parser.error(f"crush: {exc}")
 
 
 if __name__ == "__main__":

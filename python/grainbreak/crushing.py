@@ -1,73 +1,647 @@
-"""Single-grain crushing (paper §3, MODEL.md §7): the breakage force of a grain under a growing load.
+"""Single-grain crushing (paper §3, Fig. 3; MODEL.md §7): the breakage force of a grain between plates.
 
-The upper plate of scenes.grain_crushing is pushed down by a force that grows linearly in time
-(the paper's "increasing downward vertical load"); the breakage force is the peak of the plate's
-contact reaction before the plate has dropped by ``max_drop`` (the grain has collapsed). A force-
-driven plate, not a velocity-driven one: with rigid subgrains an imposed plate velocity jams the
-fragments between the plates, and the reaction then grows without bound instead of peaking.
+**Protocol** (:func:`crush`). The grain (a TetMesh in world coordinates) is used where it is. A
+fixed lower plate has its top face at the mesh's lowest z; an upper plate, free along z only
+(x, y and rotations locked), has its bottom face at the highest z; both are centred on the mesh's
+x-y centre (middle of its bounding box), 3 x the grain's diameter d wide and 2 cm thick by default.
+The upper plate is pushed down by F(t) = load_rate x t (the paper's "increasing downward vertical
+load"; over step k, t = k dt), plus a force cancelling its weight when ``compensate_plate_weight``
+(LMGC90's protocol of issue #8). Every pair (plate-grain, subgrain-subgrain, broken bond points)
+has the Coulomb coefficient ``friction``; bonds have c_n = c_t = cohesion.
 
-With the default load rate (proportional to the cohesion) the breakage force of the paper's 4 cm
-grain of 16 tetrahedra is about 2.2e-3 m^2 x cohesion from 1e4 to 1e7 Pa (tests/test_crushing.py
-checks the proportionality over a decade). The paper's Figure 3 grows more slowly (13 N at 1 kPa,
-1500 N at 1e4 kPa, 15 grains each); see docs/design.md on the breaking rule, which decides this.
+**Breakage force: a strength, not an impact.** A force-driven plate above a grain that tips or
+partly fails falls freely and hits it, and the plate's reaction then peaks at an impact force
+that has nothing to do with the grain's strength (issue #8: 427 N with 0.76 N applied). So the
+breakage force is the **quasi-static load the grain carried when it first split** into >= 2
+fragments (connected sets of subgrains over intact bond points): the applied load F of the split
+step, plus the plate's weight when that is not compensated (the force the plate puts on the grain
+while it is at rest on it). The raw peak of the reaction up to the split is reported too
+(``peak_reaction``), for comparison with the paper's definition ("the grain's reaction on the upper
+plate increases and reaches a peak value").
+
+**Quasi-static bound** (``dynamic``). A run is flagged dynamic when, at any step before the split,
+the kinetic energy of the upper plate and the grain exceeds QUASI_STATIC_FALL (1 %) x F_ref x d,
+with F_ref = the force on the grain (as above) + the grain's weight: the energy the plate gains by
+falling freely through 1 % of the grain's size under that force. Rigid subgrains and rigid bonds do
+not move at all while the grain holds, so a quasi-static run has (numerically) zero kinetic energy
+until points break; the bound catches grains that tip, or partly fail and let the plate fall, before
+they split. Dynamic runs keep their number (the load at the split is still the load the grain
+carried) but are flagged, counted in the study's table and drawn apart in the figure.
+
+**Censored runs.** A grain that has not split after ``max_steps`` is censored: ``force`` is NaN,
+``censored`` True, and ``held_load`` is the largest load it carried. It is never a breakage force.
+
+**Defaults**, from the measurements of benchmarks/crushing_robustness.py (docs/design.md,
+Crushing): the load rate is RATE_COEFFICIENT x c x (d / 4 cm)^2 (N/s; c in Pa), tolerance
+DEFAULT_TOLERANCE; max_steps lets the load reach MAX_LOAD_FACTOR x c d^2 (plus the grain's weight).
+
+**Study** (:class:`CrushingStudy`, :func:`study`, :func:`run_study`; CLI ``grainbreak crush``): grains
+of the paper's generator meshed with gmsh in the calling process (gmsh meshes depend on the
+process's history, so workers get the meshes), each set on its most stable hull face
+(:func:`rest_on_stable_face`), crushed at each cohesion in a process pool; results bit-identical
+whatever the number of workers. Written as they come: an HDF5 results file (results.py), runs.csv,
+then summary.csv and the Fig. 3 PNG.
 """
 from __future__ import annotations
 
+import concurrent.futures
+import csv
+import dataclasses
 import math
+import multiprocessing
+import numbers
+import os
+import time
 import warnings
+from pathlib import Path
 
 import numpy as np
 
 from ._core import ConvergenceWarning
+from .grains import diameter as _diameter
+
+__all__ = ["CrushResult", "crush", "default_load_rate", "rest_on_stable_face", "CrushingStudy", "StudyTable",
+           "study", "run_study", "PRESETS", "PAPER_VALUES", "LMGC90_MEDIANS", "RATE_COEFFICIENT",
+           "LMGC90_RATE_COEFFICIENT", "DEFAULT_TOLERANCE", "MAX_LOAD_FACTOR", "QUASI_STATIC_FALL"]
+
+#: LMGC90's load rate in issue #8: 0.015 x c N/s (c in Pa), i.e. m^2/s, for the 4 cm grains.
+LMGC90_RATE_COEFFICIENT = 0.015
+#: Default load rate: RATE_COEFFICIENT x c x (d / REFERENCE_SIZE)^2 N/s (c in Pa, d the grain's diameter).
+RATE_COEFFICIENT = 0.015
+REFERENCE_SIZE = 0.04
+#: Default NLGS tolerance of a crush (MODEL.md §6 error).
+DEFAULT_TOLERANCE = 1e-6
+#: Default max_steps: enough for the load to reach MAX_LOAD_FACTOR x c d^2 (+ the grain's weight).
+MAX_LOAD_FACTOR = 20.0
+#: Kinetic energy bound of a quasi-static run, as a fraction of F_ref x d (see the module docstring).
+QUASI_STATIC_FALL = 0.01
+#: Steps between two kinetic-energy checks (a free fall of the plate lasts hundreds of steps).
+KINETIC_CHECK_EVERY = 10
+#: Sweep limit of a crush's NLGS solves (unconverged steps are counted, not warned).
+MAX_ITERATIONS = 5000
+
+#: The paper's two quoted breakage forces (§3 text: "increases from 13N to 1500N"), N by cohesion in Pa.
+PAPER_VALUES = {1e3: 13.0, 1e7: 1500.0}
+#: LMGC90 itself on the same protocol (issue #8): median breakage force, N by cohesion in Pa.
+LMGC90_MEDIANS = {1e3: 0.08, 1e4: 41.0, 1e5: 593.0, 1e6: 5125.0, 1e7: 32534.0}
+
+_TRACE_COLUMNS = ("step", "time", "load", "upper", "lower", "displacement", "kinetic")
 
 
-def default_load_rate(world, grain, cohesion, steps=2000):
-    """A load rate (N/s) that reaches cohesion x d^2 (d: the grain's largest extent, d^2 about
-    the area a breaking face carries) in ``steps`` time steps: slow enough to be quasi-static,
-    and proportional to the cohesion so that crushings at different cohesions compare."""
-    points = np.concatenate([world.body_vertices(i) for i in grain])
-    d = float(np.max(np.ptp(points, axis=0)))
-    return cohesion * d * d / (steps * world.dt)
+def _positive(name, value, allow_none=False):
+    if value is None and allow_none:
+        return None
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value) or value <= 0:
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    return float(value)
 
 
-def breakage_force(world, grain, top_plate, load_rate, max_drop=1e-3, max_steps=400_000):
-    """Load ``top_plate`` with F(t) = load_rate x t downwards (the time counted from the call)
-    until it has dropped by ``max_drop`` (m) or ``max_steps`` steps have run.
+def _vector3(name, value, positive=False):
+    try:
+        v = np.asarray(value, dtype=float).reshape(3)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be 3 numbers, got {value!r}") from None
+    if not np.isfinite(v).all() or (positive and not (v > 0).all()):
+        raise ValueError(f"{name} must be 3 finite numbers{' > 0' if positive else ''}, got {value!r}")
+    return v
 
-    Returns a dict: force (N, the breakage force: the peak upward reaction on the plate if the
-    grain collapsed, else NaN), peak (N, that peak in either case), load (N, the applied load at
-    the peak), steps, unconverged (steps that reached the sweep limit, counted instead of
-    warned), fragments (of the grain at the end), broken (fraction of the grain's bond points
-    broken at the end), collapsed (False if max_steps ran out first).
 
-    A grain may never collapse: rigid subgrains can carry any compression along a path of
-    compressed bonds, and a bond breaks only where the bodies move (docs/design.md, with
-    measurements).
+def _check_mesh(mesh, what="mesh"):
+    from .meshing import TetMesh
+
+    if not isinstance(mesh, TetMesh):
+        raise ValueError(f"{what}: expected a grainbreak.meshing.TetMesh, got {type(mesh).__name__}")
+    return mesh
+
+
+def default_load_rate(mesh, cohesion):
+    """The default load rate (N/s) for a grain: RATE_COEFFICIENT x cohesion x (d / 4 cm)^2, d the
+    mesh's diameter (m), cohesion in Pa. Proportional to the cohesion, so that the equations of a
+    crush without gravity are the same at every cohesion up to a scale of the forces."""
+    d = _diameter(_check_mesh(mesh).points)
+    return RATE_COEFFICIENT * _positive("cohesion", cohesion) * (d / REFERENCE_SIZE) ** 2
+
+
+@dataclasses.dataclass
+class CrushResult:
+    """One crush. Forces in N (compressive, > 0), lengths in m, times in s.
+
+    force: the breakage force (NaN when censored); applied_at_split: F at the split step (NaN when
+    censored); held_load: the largest force the grain carried without splitting; peak_reaction:
+    largest upward reaction on the upper plate up to the split (or the end); split_step (-1 when
+    censored), steps run; fragments of the grain and broken_fraction of its bond points at the
+    end; unconverged_steps: steps that hit the sweep limit; dynamic: the quasi-static bound was
+    exceeded before the split (max_kinetic_ratio: the largest KE / (F_ref d) seen); censored;
+    load_rate (N/s); seconds (wall) and cpu_seconds of the run; sweeps (total NLGS sweeps).
+    trace: every ``trace_every`` steps and at the split, columns step, time, load (F), upper
+    (upward reaction on the upper plate), lower (downward reaction on the lower plate),
+    displacement (the upper plate's drop) and kinetic (KE of the plate and grain, J).
     """
-    if not (load_rate > 0) or not math.isfinite(load_rate):
-        raise ValueError(f"load_rate must be finite and > 0 (N/s), got {load_rate!r}")
-    if not (max_drop > 0):
-        raise ValueError(f"max_drop must be > 0 (m), got {max_drop!r}")
-    z0 = world.positions[top_plate][2]
-    t0 = world.time
-    peak = load_at_peak = 0.0
-    steps = unconverged = 0
-    collapsed = False
+
+    force: float
+    applied_at_split: float
+    held_load: float
+    peak_reaction: float
+    split_step: int
+    steps: int
+    fragments: int
+    broken_fraction: float
+    unconverged_steps: int
+    dynamic: bool
+    max_kinetic_ratio: float
+    censored: bool
+    load_rate: float
+    seconds: float
+    cpu_seconds: float
+    sweeps: int
+    trace: dict = dataclasses.field(repr=False, default_factory=dict)
+
+    def to_dict(self):
+        """Plain dict of every field (trace: dict of numpy arrays)."""
+        return dataclasses.asdict(self)
+
+
+def _kinetic_energy(world, bodies, masses, inertias, locked):
+    """KE (J) of bodies (#N), rotation in the principal frame; ``locked`` bodies count z only."""
+    v = world.velocities[bodies]
+    w = world.angular_velocities[bodies]
+    q = world.orientations[bodies]
+    v[locked, :2] = 0.0
+    # w in the body frame: R^T w with R the rotation of the unit quaternion (w, x, y, z).
+    qw, qv = q[:, :1], q[:, 1:]
+    t = 2.0 * np.cross(qv, w)
+    w_body = w - qw * t + np.cross(qv, t)  # rotation by the conjugate quaternion
+    return 0.5 * float((masses * (v * v).sum(axis=1)).sum() + (inertias * w_body * w_body).sum())
+
+
+def crush(mesh, cohesion, load_rate=None, *, dt=2e-5, density=2700.0, friction=0.5, plate_half_extents=None,
+          plate_density=2700.0, compensate_plate_weight=True, gravity=(0.0, 0.0, -9.81), tolerance=None,
+          max_steps=None, breaking="status", trace_every=20, row_order_seed=None, young_modulus=None,
+          max_iterations=MAX_ITERATIONS, max_load_factor=MAX_LOAD_FACTOR):
+    """Crushes a grain between two plates (module docstring: protocol, breakage force, bounds).
+
+    mesh: TetMesh in world coordinates (m), used where it is. cohesion: c_n = c_t (Pa).
+    load_rate: dF/dt (N/s), default default_load_rate(mesh, cohesion). dt: step (s).
+    density: the subgrains' (kg/m^3). friction: Coulomb coefficient of every pair.
+    plate_half_extents: (3,) m, default (1.5 d, 1.5 d, 0.01). plate_density (kg/m^3).
+    compensate_plate_weight: push the plate up by its weight. gravity (m/s^2).
+    tolerance: NLGS tolerance, default DEFAULT_TOLERANCE. max_steps: default enough to reach
+    max_load_factor x c d^2 plus the grain's weight. breaking: the bond rule, "status" (LMGC90's,
+    the default) or "motion". trace_every: steps between trace rows. row_order_seed: None, or an
+    integer: solve each step's rows in a random order (World.row_order_seed). young_modulus: Pa,
+    elastic-brittle bonds (World.add_grain) instead of rigid ones, when the World offers them.
+    Returns a :class:`CrushResult`.
+    """
+    from .scenes import grain_crushing
+
+    mesh = _check_mesh(mesh)
+    cohesion = _positive("cohesion", cohesion)
+    d = _diameter(mesh.points)
+    load_rate = default_load_rate(mesh, cohesion) if load_rate is None else _positive("load_rate", load_rate)
+    dt = _positive("dt", dt)
+    density = _positive("density", density)
+    plate_density = _positive("plate_density", plate_density)
+    if isinstance(friction, bool) or not isinstance(friction, numbers.Real) or not (0 <= friction < math.inf):
+        raise ValueError(f"friction must be a finite number >= 0, got {friction!r}")
+    half = (np.array([1.5 * d, 1.5 * d, 0.01]) if plate_half_extents is None
+            else _vector3("plate_half_extents", plate_half_extents, positive=True))
+    g = _vector3("gravity", gravity)
+    tolerance = DEFAULT_TOLERANCE if tolerance is None else _positive("tolerance", tolerance)
+    if breaking not in ("status", "motion"):
+        raise ValueError(f"breaking must be 'status' or 'motion', got {breaking!r}")
+    if isinstance(trace_every, bool) or not isinstance(trace_every, numbers.Integral) or trace_every < 1:
+        raise ValueError(f"trace_every must be an integer >= 1, got {trace_every!r}")
+    grain_weight = density * mesh.volume * float(np.linalg.norm(g))
+    if max_steps is None:
+        max_load_factor = _positive("max_load_factor", max_load_factor)
+        max_steps = int(math.ceil((max_load_factor * cohesion * d * d + grain_weight) / (load_rate * dt)))
+    elif isinstance(max_steps, bool) or not isinstance(max_steps, numbers.Integral) or max_steps < 1:
+        raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
+
+    if young_modulus is not None:
+        young_modulus = _positive("young_modulus", young_modulus)
+    world, grain, lower, upper = grain_crushing(
+        mesh, cohesion, dt=dt, density=density, friction=friction, plate_half_extents=half, plate_density=plate_density,
+        gravity=tuple(g), tolerance=tolerance, max_iterations=max_iterations, breaking=breaking,
+        row_order_seed=row_order_seed, young_modulus=young_modulus)
+    plate_weight = float(world.masses[upper]) * -g[2]
+    compensation = plate_weight if compensate_plate_weight else 0.0
+    carried_extra = 0.0 if compensate_plate_weight else plate_weight  # on the grain besides F
+
+    bodies = np.r_[upper, grain]
+    masses = world.masses[bodies]
+    inertias = np.array([world.inertia(int(i)) for i in bodies])
+    locked = np.zeros(len(bodies), dtype=bool)
+    locked[0] = True
+    z0 = float(world.positions[upper][2])
+    n_points = len(world.bonds()["intact"])
+
+    trace = {k: [] for k in _TRACE_COLUMNS}
+    peak = held = 0.0
+    split_step, applied_at_split = -1, math.nan
+    unconverged = sweeps = 0
+    max_ratio = 0.0
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    steps = 0
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        while steps < max_steps:
-            load = load_rate * (world.time - t0)
-            world.apply_force(top_plate, (0.0, 0.0, -load))
+        warnings.simplefilter("ignore", ConvergenceWarning)  # counted instead
+        for k in range(1, max_steps + 1):
+            load = load_rate * k * dt
+            world.apply_force(upper, (0.0, 0.0, compensation - load))
             world.step()
-            steps += 1
-            unconverged += not world.solver_stats["converged"]
-            reaction = world.reaction(top_plate)[2]
-            if reaction > peak:
-                peak, load_at_peak = reaction, load
-            if world.positions[top_plate][2] < z0 - max_drop:
-                collapsed = True
+            steps = k
+            stats = world.solver_stats
+            unconverged += not stats["converged"]
+            sweeps += stats["iterations"]
+            reaction = float(world.reaction(upper)[2])
+            peak = max(peak, reaction)
+            split = stats["broken_points"] > 0 and len(np.unique(world.fragment_labels()[grain])) >= 2
+            if not split and k % KINETIC_CHECK_EVERY == 0:
+                f_ref = load + carried_extra + grain_weight
+                max_ratio = max(max_ratio, _kinetic_energy(world, bodies, masses, inertias, locked) / (f_ref * d))
+            if split or k % trace_every == 0:
+                trace["step"].append(k)
+                trace["time"].append(world.time)
+                trace["load"].append(load)
+                trace["upper"].append(reaction)
+                trace["lower"].append(-float(world.reaction(lower)[2]))
+                trace["displacement"].append(z0 - float(world.positions[upper][2]))
+                trace["kinetic"].append(_kinetic_energy(world, bodies, masses, inertias, locked))
+            if split:
+                split_step, applied_at_split = k, load
                 break
+            held = load + carried_extra
     intact = world.bonds()["intact"]
-    return {"force": float(peak) if collapsed else math.nan, "peak": float(peak), "load": float(load_at_peak), "steps": steps, "unconverged": unconverged,
-            "fragments": len(world.fragments(grain)["size"]), "broken": float(1.0 - intact.mean()) if intact.size else 0.0,
-            "collapsed": collapsed}
+    censored = split_step < 0
+    return CrushResult(
+        force=math.nan if censored else applied_at_split + carried_extra,
+        applied_at_split=applied_at_split, held_load=held, peak_reaction=peak, split_step=split_step, steps=steps,
+        fragments=len(np.unique(world.fragment_labels()[grain])),
+        broken_fraction=float(1.0 - intact.mean()) if n_points else 0.0, unconverged_steps=unconverged,
+        dynamic=bool(max_ratio > QUASI_STATIC_FALL), max_kinetic_ratio=max_ratio, censored=censored,
+        load_rate=load_rate, seconds=time.perf_counter() - wall0, cpu_seconds=time.process_time() - cpu0,
+        sweeps=sweeps, trace={k: np.asarray(v, dtype=np.int64 if k == "step" else float) for k, v in trace.items()})
+
+
+def rest_on_stable_face(mesh):
+    """The grain set on its most stable hull face, as on a press: a rotated copy of the TetMesh.
+
+    The most stable face is the one whose support polygon contains the projection of the centre
+    of mass (of the uniform mesh) with the largest margin (distance to the polygon's nearest edge).
+    The grain is turned so that face looks down (outward normal -z), its centre of mass at
+    x = y = 0 and its lowest point at z = 0.
+    """
+    from . import _core
+    from .meshing import TetMesh, mesh_mass_properties
+
+    mesh = _check_mesh(mesh)
+    _, centre, _ = mesh_mass_properties(mesh)
+    shape = _core.convex_shape(np.ascontiguousarray(mesh.points), "grain")
+    vertices, best, best_margin = shape["vertices"], None, -math.inf
+    for face, n, offset in zip(shape["faces"], shape["normals"], shape["offsets"]):
+        p = centre - (n @ centre - offset) * n  # the centre of mass projected on the face's plane
+        polygon = vertices[np.asarray(face)]
+        edges = np.roll(polygon, -1, axis=0) - polygon
+        inward = np.cross(n, edges)  # CCW seen from outside: the inside is to the left
+        margin = float(np.min(((p - polygon) * inward).sum(axis=1) / np.linalg.norm(inward, axis=1)))
+        if margin > best_margin:
+            best, best_margin = n, margin
+    down = np.array([0.0, 0.0, -1.0])
+    axis = np.cross(best, down)
+    s, c = np.linalg.norm(axis), float(best @ down)
+    if s < 1e-12:
+        rotation = np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
+    else:
+        k = axis / s
+        kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+        rotation = np.eye(3) + s * kx + (1 - c) * kx @ kx
+    points = (mesh.points - centre) @ rotation.T
+    points[:, 2] -= points[:, 2].min()
+    return TetMesh(points, mesh.tets)
+
+
+# ---------------------------------------------------------------------------------------------
+# The study: Fig. 3
+
+
+@dataclasses.dataclass(frozen=True)
+class CrushingStudy:
+    """Parameters of the Fig. 3 study (defaults: the paper's preset).
+
+    Grains: n_grains of grains.oedometer_grains (max_size m, elongation, vertex_range, seed), meshed
+    by gmsh into about n_subgrains tetrahedra, each set on its most stable face (stable_face).
+    cohesions: Pa (c_n = c_t). rate_coefficient: load rate = rate_coefficient x c x (d / 4 cm)^2
+    N/s (m^2/s; None: RATE_COEFFICIENT); fixed_load_rate: N/s at every cohesion instead (not
+    scaled with c). dt (s), tolerance (None: DEFAULT_TOLERANCE), breaking rule, density and
+    plate_density (kg/m^3), friction, gravity (m/s^2), compensate_plate_weight, max_load_factor
+    (max_steps reaches max_load_factor x c d^2), shuffle_rows (each run solves its rows in a random
+    order drawn from (seed, grain, cohesion)), young_modulus (Pa: elastic-brittle bonds; None:
+    rigid), trace_every (steps).
+    """
+
+    n_grains: int = 15
+    cohesions: tuple = (1e3, 1e4, 1e5, 1e6, 1e7)
+    seed: int = 0
+    max_size: float = 0.04
+    elongation: float = 1.0
+    vertex_range: tuple = (8, 14)
+    n_subgrains: int = 12
+    stable_face: bool = True
+    rate_coefficient: float | None = None
+    fixed_load_rate: float | None = None
+    dt: float = 2e-5
+    tolerance: float | None = None
+    breaking: str = "status"
+    density: float = 2700.0
+    plate_density: float = 2700.0
+    friction: float = 0.5
+    gravity: tuple = (0.0, 0.0, -9.81)
+    compensate_plate_weight: bool = True
+    max_load_factor: float = MAX_LOAD_FACTOR
+    shuffle_rows: bool = False
+    young_modulus: float | None = None
+    trace_every: int = 20
+
+    def __post_init__(self):
+        _check_cohesions(self.cohesions)
+        if isinstance(self.n_grains, bool) or not isinstance(self.n_grains, numbers.Integral) or self.n_grains < 1:
+            raise ValueError(f"n_grains must be an integer >= 1, got {self.n_grains!r}")
+        _positive("rate_coefficient", self.rate_coefficient, allow_none=True)
+        _positive("fixed_load_rate", self.fixed_load_rate, allow_none=True)
+        _positive("dt", self.dt)
+        _positive("tolerance", self.tolerance, allow_none=True)
+        _positive("max_load_factor", self.max_load_factor)
+        _positive("young_modulus", self.young_modulus, allow_none=True)
+        if self.breaking not in ("status", "motion"):
+            raise ValueError(f"breaking must be 'status' or 'motion', got {self.breaking!r}")
+        object.__setattr__(self, "cohesions", tuple(float(c) for c in self.cohesions))
+        object.__setattr__(self, "gravity", tuple(float(x) for x in _vector3("gravity", self.gravity)))
+        object.__setattr__(self, "vertex_range", tuple(int(x) for x in self.vertex_range))
+
+    @classmethod
+    def preset(cls, name, **overrides):
+        """The parameters of a preset ("paper" or "quick", see PRESETS), with overrides."""
+        if name not in PRESETS:
+            raise ValueError(f"unknown preset {name!r}: choose one of {sorted(PRESETS)}")
+        return cls(**{**PRESETS[name], **overrides})
+
+    def load_rate(self, mesh, cohesion):
+        """The load rate (N/s) of a run."""
+        if self.fixed_load_rate is not None:
+            return self.fixed_load_rate
+        coefficient = RATE_COEFFICIENT if self.rate_coefficient is None else self.rate_coefficient
+        return default_load_rate(mesh, cohesion) * coefficient / RATE_COEFFICIENT
+
+    def grains(self):
+        """The study's grains: a list of TetMesh (meshed in this process, in order; set on their
+        most stable face when stable_face)."""
+        from .grains import oedometer_grains
+        from .meshing import mesh_polyhedra
+
+        vertices = oedometer_grains(self.n_grains, self.max_size, self.elongation, self.vertex_range, seed=self.seed)
+        meshes = mesh_polyhedra(vertices, self.n_subgrains)
+        return [rest_on_stable_face(m) for m in meshes] if self.stable_face else meshes
+
+
+#: Presets of the study. paper: Fig. 3 (15 grains, 1 ... 1e4 kPa); quick: 3 grains at two cohesions.
+PRESETS = {
+    "paper": {},
+    "quick": {"n_grains": 3, "cohesions": (1e4, 1e6)},
+}
+
+
+def _check_cohesions(cohesions):
+    try:
+        values = [c for c in cohesions]
+    except TypeError:
+        raise ValueError(f"cohesions must be a sequence of numbers (Pa), got {cohesions!r}") from None
+    if not values:
+        raise ValueError("cohesions: the list is empty")
+    for c in values:
+        _positive(f"cohesion {c!r}", c)
+    return [float(c) for c in values]
+
+
+def _run_one(job):
+    """One run in a worker: (index, grain, cohesion index, points, tets, kwargs) -> (index, result dict)."""
+    from .meshing import TetMesh
+
+    index, grain, j, points, tets, kwargs = job
+    return index, crush(TetMesh(points, tets), **kwargs).to_dict()
+
+
+_RUN_COLUMNS = ("grain", "cohesion", "subgrains", "force", "applied_at_split", "held_load", "peak_reaction",
+                "split_step", "steps", "fragments", "broken_fraction", "unconverged_steps", "dynamic",
+                "max_kinetic_ratio", "censored", "load_rate", "sweeps", "seconds", "cpu_seconds")
+#: Columns of the summary table (per cohesion; statistics over the runs that split, std with ddof = 1).
+SUMMARY_COLUMNS = ("cohesion", "n", "n_split", "n_censored", "n_dynamic", "mean", "std", "median", "min", "max")
+
+
+@dataclasses.dataclass
+class StudyTable:
+    """The study's table. runs: dict of columns (numpy arrays), one row per run, ordered by cohesion
+    then grain (_RUN_COLUMNS; seconds and cpu_seconds are the only columns that vary between
+    identical runs). summary: dict of SUMMARY_COLUMNS, one row per cohesion. parameters: the
+    CrushingStudy."""
+
+    runs: dict
+    summary: dict
+    parameters: CrushingStudy
+
+    def medians(self):
+        """{cohesion (Pa): median breakage force (N) of the runs that split}."""
+        return dict(zip(self.summary["cohesion"].tolist(), self.summary["median"].tolist()))
+
+    def write_csv(self, path):
+        _write_csv(path, SUMMARY_COLUMNS, [dict(zip(SUMMARY_COLUMNS, r)) for r in zip(*(self.summary[c] for c in SUMMARY_COLUMNS))])
+
+
+def _write_csv(path, columns, rows, mode="w"):
+    with open(path, mode, newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=columns)
+        if mode == "w":
+            writer.writeheader()
+        for row in rows:
+            writer.writerow({k: (repr(float(v)) if isinstance(v, (float, np.floating)) else v) for k, v in row.items()})
+
+
+def summarize(runs):
+    """Per cohesion: n, n_split, n_censored, n_dynamic and the statistics of the split runs' force."""
+    cohesions = np.unique(runs["cohesion"])
+    out = {k: [] for k in SUMMARY_COLUMNS}
+    for c in cohesions:
+        sel = runs["cohesion"] == c
+        forces = runs["force"][sel & ~runs["censored"]]
+        out["cohesion"].append(c)
+        out["n"].append(int(sel.sum()))
+        out["n_split"].append(len(forces))
+        out["n_censored"].append(int(runs["censored"][sel].sum()))
+        out["n_dynamic"].append(int(runs["dynamic"][sel].sum()))
+        has = len(forces) > 0
+        out["mean"].append(float(np.mean(forces)) if has else math.nan)
+        out["std"].append(float(np.std(forces, ddof=1)) if len(forces) > 1 else math.nan)
+        out["median"].append(float(np.median(forces)) if has else math.nan)
+        out["min"].append(float(np.min(forces)) if has else math.nan)
+        out["max"].append(float(np.max(forces)) if has else math.nan)
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def _run_seed(seed, grain, j):
+    return int(np.random.SeedSequence([seed, grain, j]).generate_state(1, dtype=np.uint32)[0])
+
+
+def study(grains, cohesions, parameters=None, *, workers=None, output=None, progress=True):
+    """Crushes every grain at every cohesion: a :class:`StudyTable`.
+
+    grains: a list of TetMesh (crushed where they are; CrushingStudy.grains() makes and places the
+    paper's). cohesions: Pa. parameters: a CrushingStudy for the protocol's settings (its grain and
+    cohesion fields are recorded, not used; default CrushingStudy()). workers: processes (default:
+    every core; 1 runs in this process). output: a folder for results.h5, runs.csv (both written as
+    runs finish), summary.csv and fig3.png, or None. progress: a tqdm bar with ETA.
+    """
+    parameters = CrushingStudy() if parameters is None else parameters
+    grains = list(grains)
+    if not grains:
+        raise ValueError("grains: the list is empty")
+    for i, g in enumerate(grains):
+        _check_mesh(g, f"grain {i}")
+    cohesions = _check_cohesions(cohesions)
+    workers = (os.cpu_count() or 1) if workers is None else workers
+    if isinstance(workers, bool) or not isinstance(workers, numbers.Integral) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    p = parameters
+    jobs = []
+    for j, c in enumerate(cohesions):
+        for i, g in enumerate(grains):
+            kwargs = dict(cohesion=c, load_rate=p.load_rate(g, c), dt=p.dt, density=p.density, friction=p.friction,
+                          plate_density=p.plate_density, compensate_plate_weight=p.compensate_plate_weight,
+                          gravity=p.gravity, tolerance=p.tolerance, breaking=p.breaking, trace_every=p.trace_every,
+                          row_order_seed=_run_seed(p.seed, i, j) if p.shuffle_rows else None,
+                          young_modulus=p.young_modulus, max_load_factor=p.max_load_factor)
+            jobs.append((len(jobs), i, j, np.array(g.points), np.array(g.tets), kwargs))
+    results = [None] * len(jobs)
+    writer = _StudyWriter(output, p, grains, cohesions) if output is not None else None
+    try:
+        for index, result in _execute(jobs, workers, progress):
+            results[index] = result
+            if writer:
+                writer.add(jobs[index], result)
+    finally:
+        if writer:
+            writer.close()
+    runs = {k: [] for k in _RUN_COLUMNS}
+    for (index, i, j, _, tets, _), r in zip(jobs, results):
+        row = {**r, "grain": i, "cohesion": cohesions[j], "subgrains": len(tets)}
+        for k in _RUN_COLUMNS:
+            runs[k].append(row[k])
+    runs = {k: np.asarray(v) for k, v in runs.items()}
+    table = StudyTable(runs=runs, summary=summarize(runs), parameters=p)
+    if output is not None:
+        table.write_csv(Path(output) / "summary.csv")
+        plot_figure(table, Path(output) / "fig3.png")
+    return table
+
+
+def _execute(jobs, workers, progress):
+    """Runs the jobs (in a process pool when workers > 1), yielding (index, result dict) as they finish."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(jobs), desc="crushes", unit="run", disable=not progress, smoothing=0.1)
+    try:
+        if workers == 1:
+            for job in jobs:
+                yield _run_one(job)
+                bar.update()
+            return
+        context = multiprocessing.get_context("spawn")
+        with concurrent.futures.ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=context) as pool:
+            futures = [pool.submit(_run_one, job) for job in jobs]
+            try:
+                for future in concurrent.futures.as_completed(futures):
+                    yield future.result()
+                    bar.update()
+            except BaseException:
+                for f in futures:
+                    f.cancel()
+                raise
+    finally:
+        bar.close()
+
+
+class _StudyWriter:
+    """Writes a study's results as they come: results.h5 (results.py) and runs.csv."""
+
+    def __init__(self, output, parameters, grains, cohesions):
+        from .results import ResultsFile
+
+        self.output = Path(output)
+        self.h5 = ResultsFile(self.output / "results.h5", "crushing", parameters)
+        self.h5.h5.attrs["seed"] = parameters.seed
+        self.h5.h5.attrs["cohesions"] = np.asarray(cohesions)
+        for i, g in enumerate(grains):
+            self.h5.write(f"grains/{i}", points=g.points, tets=g.tets, attrs={"subgrains": g.n_tets})
+        self.csv = self.output / "runs.csv"
+        _write_csv(self.csv, _RUN_COLUMNS, [])
+
+    def add(self, job, result):
+        index, i, j, _, tets, kwargs = job
+        row = {k: result[k] for k in _RUN_COLUMNS if k in result}
+        row.update(grain=i, cohesion=kwargs["cohesion"], subgrains=len(tets))
+        self.h5.append("runs", **{k: row[k] for k in _RUN_COLUMNS})
+        self.h5.write(f"traces/grain{i}_cohesion{j}", **result["trace"], attrs={"grain": i, "cohesion": kwargs["cohesion"]})
+        _write_csv(self.csv, _RUN_COLUMNS, [row], mode="a")
+
+    def close(self):
+        self.h5.close()
+
+
+def plot_figure(table, path, title=None):
+    """Fig. 3: breakage force against cohesion (log axes), each run, mean +- std of the split runs,
+    censored runs at the load they held, the paper's two quoted values and LMGC90's medians."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs, s = table.runs, table.summary
+    fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    kpa = runs["cohesion"] / 1e3
+    ok = ~runs["censored"]
+    positive = ok & (runs["force"] > 0)
+    ax.scatter(kpa[positive & ~runs["dynamic"]], runs["force"][positive & ~runs["dynamic"]], s=12, color="0.55",
+               alpha=0.7, label="each run (quasi-static)", zorder=2)
+    if (positive & runs["dynamic"]).any():
+        ax.scatter(kpa[positive & runs["dynamic"]], runs["force"][positive & runs["dynamic"]], s=14, marker="x",
+                   color="tab:orange", label="each run, flagged dynamic", zorder=2)
+    if runs["censored"].any():
+        c = runs["censored"]
+        ax.scatter(kpa[c], runs["held_load"][c], s=22, marker="^", facecolors="none", edgecolors="tab:red",
+                   label="censored: load held, no split", zorder=2)
+    mean, std = s["mean"], np.nan_to_num(s["std"])
+    lower = np.minimum(std, 0.999 * mean)  # log axes: the bar stops above zero
+    ax.errorbar(s["cohesion"] / 1e3, mean, yerr=[lower, std], fmt="o-", color="tab:blue", capsize=4,
+                label="grainbreak: mean ± std", zorder=3)
+    ax.plot(s["cohesion"] / 1e3, s["median"], "s--", color="tab:blue", mfc="none", label="grainbreak: median", zorder=3)
+    lm = np.array(sorted(LMGC90_MEDIANS.items()))
+    ax.plot(lm[:, 0] / 1e3, lm[:, 1], "D:", color="k", mfc="none", label="LMGC90, same protocol, issue #8 (median)")
+    pv = np.array(sorted(PAPER_VALUES.items()))
+    ax.plot(pv[:, 0] / 1e3, pv[:, 1], "*", color="tab:red", markersize=14, label="paper §3 text: 13 N, 1500 N")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("intra-granular cohesion (kPa)")
+    ax.set_ylabel("breakage force (N)")
+    p = table.parameters
+    n = len(np.unique(runs["grain"]))
+    ax.set_title(title or f"Single-grain crushing: {n} grains per cohesion (rule {p.breaking})", fontsize=10)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def run_study(parameters, output=None, *, workers=None, progress=True):
+    """The whole study from its parameters: makes the grains, crushes them (study), writes the
+    files into output when given. Returns the StudyTable."""
+    grains = parameters.grains()
+    return study(grains, parameters.cohesions, parameters, workers=workers, output=output, progress=progress)

@@ -100,6 +100,12 @@ def polyhedron_points(max_size, elongation=1.0, n_half_planes=4, n_per_half_plan
     return points[0] if single else points
 
 
+def diameter(points):
+    """Largest distance between two of the points (#P by 3): a grain's size, whatever its orientation."""
+    p = np.asarray(points, dtype=float)
+    return float(np.sqrt(((p[:, None, :] - p[None, :, :]) ** 2).sum(axis=2).max()))
+
+
 def hull_vertices(points, what="polyhedron"):
     """The rows of points (#P by 3) that are vertices of their convex hull, in input order.
 

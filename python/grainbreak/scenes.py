@@ -245,27 +245,33 @@ def grain_impact(cohesion, speed=2.0, max_size=0.04, n_subgrains=12, seed=3, den
     return world, bodies
 
 
-def grain_crushing(cohesion, mesh=None, density=2600.0, friction=0.5, plate_density=100.0, dt=2e-5,
-                   tolerance=1e-4, gravity=(0.0, 0.0, -9.81)):
-    """Paper §3's single-grain crushing: a breakable grain resting on a fixed plate, under a rigid
-    upper plate that touches its top and may move vertically only (x, y and rotations locked).
+def grain_crushing(mesh, cohesion, *, dt=2e-5, density=2700.0, friction=0.5, plate_half_extents=None,
+                   plate_density=2700.0, gravity=(0.0, 0.0, -9.81), tolerance=1e-6, max_iterations=5000,
+                   breaking="status", row_order_seed=None, young_modulus=None):
+    """Paper §3's single-grain crushing scene (crushing.crush runs it): a breakable grain between a
+    fixed lower plate and an upper plate that may move along z only (x, y and rotations locked).
 
-    mesh: the grain's TetMesh (default: impact_grain_mesh(), the paper's 4 cm grain of ~12
-    tetrahedra); cohesion in Pa (c_n = c_t). Plates are 1.25 x the grain's largest horizontal
-    extent wide and 5 mm thick. Load the upper plate with crushing.breakage_force.
-    Returns (world, grain body indices, upper plate index).
+    mesh: the grain's TetMesh in world coordinates, used where it is: the lower plate's top face
+    at its lowest z, the upper plate's bottom face at its highest z, both centred on the mesh's x-y
+    centre (middle of its bounding box). plate_half_extents: (3,) m, default (1.5 d, 1.5 d, 0.01)
+    with d the mesh's diameter (plates 3 d wide, 2 cm thick). cohesion: c_n = c_t (Pa); friction:
+    every pair's Coulomb coefficient; young_modulus: elastic-brittle bonds (World.add_grain) when
+    given. Returns (world, grain body indices, lower plate, upper plate).
     """
-    if mesh is None:
-        mesh = impact_grain_mesh()
-    world = World(dt, gravity=gravity, friction=friction, tolerance=tolerance, max_iterations=5000)
+    from .grains import diameter
+    from .world import World
+
     lo, hi = mesh.points.min(axis=0), mesh.points.max(axis=0)
-    center = 0.5 * (lo + hi)
-    half = 1.25 * float(np.max(hi[:2] - lo[:2]))
-    thickness = 0.005
-    world.add_box((center[0], center[1], lo[2] - 0.5 * thickness), (half, half, 0.5 * thickness), fixed=True,
-                  material="plate")
-    top = world.add_box((center[0], center[1], hi[2] + 0.5 * thickness), (half, half, 0.5 * thickness),
-                        density=plate_density, material="plate")
-    world.impose_velocity(top, linear=(0.0, 0.0, None), angular=(0.0, 0.0, 0.0))
-    _, bodies = world.add_grain(mesh, density, cohesion)
-    return world, bodies, top
+    d = diameter(mesh.points)
+    half = np.array([1.5 * d, 1.5 * d, 0.01]) if plate_half_extents is None else np.asarray(plate_half_extents, float)
+    world = World(dt, gravity=tuple(gravity), friction=friction, tolerance=tolerance, max_iterations=max_iterations,
+                  breaking=breaking)
+    if row_order_seed is not None:
+        world.row_order_seed = row_order_seed
+    cx, cy = 0.5 * (lo[:2] + hi[:2])
+    lower = world.add_box((cx, cy, lo[2] - half[2]), tuple(half), fixed=True, material="plate")
+    upper = world.add_box((cx, cy, hi[2] + half[2]), tuple(half), density=plate_density, material="plate")
+    world.impose_velocity(upper, linear=(0.0, 0.0, None), angular=(0.0, 0.0, 0.0))
+    bond_args = {} if young_modulus is None else {"young_modulus": young_modulus}
+    _, grain = world.add_grain(mesh, density, cohesion, **bond_args)
+    return world, grain, lower, upper
