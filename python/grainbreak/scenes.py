@@ -275,3 +275,4 @@ def grain_crushing(mesh, cohesion, *, dt=2e-5, density=2700.0, friction=0.5, pla
     bond_args = {} if young_modulus is None else {"young_modulus": young_modulus}
     _, grain = world.add_grain(mesh, density, cohesion, **bond_args)
     return world, grain, lower, upper
+
