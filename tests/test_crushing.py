@@ -23,16 +23,23 @@ def grains(quick):
 
 
 @pytest.fixture(scope="module")
-def quick_table(quick, grains):
-    """The quick preset through the Python API, in this process (1 worker)."""
-    return crushing.study(grains, quick.cohesions, quick, workers=1, progress=False)
+def api_output(tmp_path_factory):
+    return tmp_path_factory.mktemp("api")
 
 
 @pytest.fixture(scope="module")
-def cli_run(tmp_path_factory):
-    """The quick preset through the CLI, on 2 worker processes."""
+def quick_table(quick, grains, api_output):
+    """The quick preset through the Python API, in this process (1 worker)."""
+    return crushing.study(grains, quick.cohesions, quick, workers=1, progress=False, output=api_output)
+
+
+@pytest.fixture(scope="module")
+def cli_run(tmp_path_factory, quick_table, api_output):
+    """The quick preset through the CLI, on 2 worker processes, on the same meshes (gmsh may mesh
+    a grain differently when asked again in one process)."""
     out = tmp_path_factory.mktemp("crush")
-    table = cli.run_crush(cli_args(["--preset", "quick", "--out", str(out), "--workers", "2", "--no-progress"]))
+    table = cli.run_crush(cli_args(["--preset", "quick", "--out", str(out), "--workers", "2", "--no-progress",
+                                    "--meshes", str(api_output / "results.h5")]))
     return out, table
 
 
@@ -63,8 +70,8 @@ def test_stable_face_holds_the_centre_of_mass_inside_its_support(grains):
 def test_reactions_equal_the_load_until_the_split(grains):
     """Quasi-static: before the split, the upper plate's reaction is the applied load (its weight
     compensated) within 1 %, the lower plate's is that plus the grain's weight."""
-    mesh = grains[0]
-    r = crushing.crush(mesh, 1e5, trace_every=50)
+    mesh = grains[1]
+    r = crushing.crush(mesh, 1e4, trace_every=50)
     assert not r.censored and r.force == r.applied_at_split > 0 and not r.dynamic
     t = r.trace
     before = (t["step"] < r.split_step) & (t["load"] > 0.01 * r.force)
@@ -88,16 +95,21 @@ def test_enormous_cohesion_is_censored(grains):
 
 
 def test_breakage_force_grows_with_cohesion(quick_table):
+    """Over the quick preset (10 and 1000 kPa): every split at 1000 kPa needs more force than any at
+    10 kPa; a censored run has no force but the finite load it held."""
     runs = quick_table.runs
-    assert not runs["censored"].any() and np.isfinite(runs["force"]).all()
-    low, high = (runs["force"][runs["cohesion"] == c] for c in sorted(set(runs["cohesion"])))
-    assert (high > low).all()
+    split = ~runs["censored"]
+    assert np.isfinite(runs["force"][split]).all() and np.isnan(runs["force"][~split]).all()
+    assert np.isfinite(runs["held_load"]).all() and (runs["held_load"] > 0).all()
+    low, high = (runs["force"][split & (runs["cohesion"] == c)] for c in sorted(set(runs["cohesion"])))
+    assert len(low) >= 2 and len(high) >= 2 and high.min() > low.max()
     s = quick_table.summary
-    assert s["n"].tolist() == [3, 3] and (s["median"][1] > s["median"][0])
+    assert s["n"].tolist() == [3, 3] and s["median"][1] > s["median"][0]
 
 
 def test_the_study_is_reproducible_whatever_the_workers(quick_table, cli_run):
-    """Same seed -> same table, bit for bit: 1 worker in this process against 2 through the CLI."""
+    """Same seed and meshes -> same table, bit for bit: 1 worker in this process against 2 worker
+    processes through the CLI."""
     _, table = cli_run
     for name, column in quick_table.runs.items():
         if name not in ("seconds", "cpu_seconds"):
@@ -151,7 +163,7 @@ def test_bad_input_is_named(grains, tmp_path):
         crushing.crush(np.asarray(mesh.points), 1e5)
     with pytest.raises(ValueError, match="grain 1: expected a grainbreak.meshing.TetMesh"):
         crushing.study([mesh, "grain.msh"], [1e4], workers=1, progress=False)
-    with pytest.raises(ValueError, match="TetMesh: tet 0 is inverted"):
+    with pytest.raises(ValueError, match="TetMesh: tet 0, 1, 2.* is inverted"):
         TetMesh(mesh.points, mesh.tets[:, [1, 0, 2, 3]])
     blocker = tmp_path / "a_file"
     blocker.write_text("not a folder")

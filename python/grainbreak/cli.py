@@ -125,6 +125,8 @@ def add_crush_parser(sub):
     crush.add_argument("--shuffle-rows", action="store_true", help="solve each step's rows in a random order (robustness)")
     crush.add_argument("--no-gravity", action="store_true", help="gravity off (default -9.81 m/s^2 along z)")
     crush.add_argument("--uncompensated", action="store_true", help="do not compensate the upper plate's weight")
+    crush.add_argument("--meshes", help="crush the grains stored in this results.h5 of an earlier crush run instead of "
+                       "generating them (gmsh may mesh the same grains differently in another process)")
     crush.add_argument("--workers", type=int, help="worker processes (default: every core)")
     crush.add_argument("--no-progress", action="store_true", help="no progress bar")
     return crush
@@ -149,9 +151,13 @@ def run_crush(args):
         overrides["gravity"] = (0.0, 0.0, 0.0)
     if args.uncompensated:
         overrides["compensate_plate_weight"] = False
+    grains = None
+    if args.meshes is not None:
+        grains = crushing.read_grains(args.meshes)
+        overrides["n_grains"] = len(grains)
     parameters = crushing.CrushingStudy.preset(args.preset, **overrides)
     t0 = time.perf_counter()
-    table = crushing.run_study(parameters, args.out, workers=args.workers, progress=not args.no_progress)
+    table = crushing.run_study(parameters, args.out, workers=args.workers, progress=not args.no_progress, grains=grains)
     s = table.summary
     print(f"grainbreak crush ({args.preset}): {len(table.runs['force'])} runs in {time.perf_counter() - t0:.1f} s "
           f"({table.runs['cpu_seconds'].sum():.1f} CPU s of crushing)")

@@ -61,14 +61,18 @@ from ._core import ConvergenceWarning
 from .grains import diameter as _diameter
 
 __all__ = ["CrushResult", "crush", "default_load_rate", "rest_on_stable_face", "CrushingStudy", "StudyTable",
-           "study", "run_study", "PRESETS", "PAPER_VALUES", "LMGC90_MEDIANS", "RATE_COEFFICIENT",
-           "LMGC90_RATE_COEFFICIENT", "DEFAULT_TOLERANCE", "MAX_LOAD_FACTOR", "QUASI_STATIC_FALL"]
+           "study", "run_study", "read_grains", "PRESETS", "PAPER_VALUES", "LMGC90_MEDIANS", "RATE_COEFFICIENT",
+           "LMGC90_RATE_COEFFICIENT", "DEFAULT_TOLERANCE", "PLATE_DENSITY", "MAX_LOAD_FACTOR", "QUASI_STATIC_FALL"]
 
 #: LMGC90's load rate in issue #8: 0.015 x c N/s (c in Pa), i.e. m^2/s, for the 4 cm grains.
 LMGC90_RATE_COEFFICIENT = 0.015
 #: Default load rate: RATE_COEFFICIENT x c x (d / REFERENCE_SIZE)^2 N/s (c in Pa, d the grain's diameter).
 RATE_COEFFICIENT = 0.015
 REFERENCE_SIZE = 0.04
+#: Default density of the upper plate (kg/m^3): a 12 x 12 x 2 cm plate of 2.9 g, about one subgrain's
+#: mass. Quasi-statically the plate's mass does not matter (its weight is compensated), but a plate
+#: 20 x heavier than the grain (2700 kg/m^3) slows NLGS by the mass ratio (docs/design.md, Crushing).
+PLATE_DENSITY = 10.0
 #: Default NLGS tolerance of a crush (MODEL.md §6 error).
 DEFAULT_TOLERANCE = 1e-6
 #: Default max_steps: enough for the load to reach MAX_LOAD_FACTOR x c d^2 (+ the grain's weight).
@@ -175,7 +179,7 @@ def _kinetic_energy(world, bodies, masses, inertias, locked):
 
 
 def crush(mesh, cohesion, load_rate=None, *, dt=2e-5, density=2700.0, friction=0.5, plate_half_extents=None,
-          plate_density=2700.0, compensate_plate_weight=True, gravity=(0.0, 0.0, -9.81), tolerance=None,
+          plate_density=PLATE_DENSITY, compensate_plate_weight=True, gravity=(0.0, 0.0, -9.81), tolerance=None,
           max_steps=None, breaking="status", trace_every=20, row_order_seed=None, young_modulus=None,
           max_iterations=MAX_ITERATIONS, max_load_factor=MAX_LOAD_FACTOR):
     """Crushes a grain between two plates (module docstring: protocol, breakage force, bounds).
@@ -353,7 +357,7 @@ class CrushingStudy:
     tolerance: float | None = None
     breaking: str = "status"
     density: float = 2700.0
-    plate_density: float = 2700.0
+    plate_density: float = PLATE_DENSITY
     friction: float = 0.5
     gravity: tuple = (0.0, 0.0, -9.81)
     compensate_plate_weight: bool = True
@@ -403,10 +407,13 @@ class CrushingStudy:
         return [rest_on_stable_face(m) for m in meshes] if self.stable_face else meshes
 
 
-#: Presets of the study. paper: Fig. 3 (15 grains, 1 ... 1e4 kPa); quick: 3 grains at two cohesions.
+#: Presets of the study. paper: Fig. 3 (15 grains, 1 ... 1e4 kPa); quick: 3 grains at two cohesions,
+#: elongation 1.5 (gmsh meshes the paper's cospherical grains of elongation 1 differently from one
+#: process to the next; these it meshes the same way every time, so the preset is reproducible),
+#: tolerance 1e-4 and 4 x the default load rate: a smoke test of the pipeline, not converged numbers.
 PRESETS = {
     "paper": {},
-    "quick": {"n_grains": 3, "cohesions": (1e4, 1e6)},
+    "quick": {"n_grains": 3, "cohesions": (1e4, 1e6), "elongation": 1.5, "tolerance": 1e-4, "rate_coefficient": 0.06},
 }
 
 
@@ -640,8 +647,22 @@ def plot_figure(table, path, title=None):
     plt.close(fig)
 
 
-def run_study(parameters, output=None, *, workers=None, progress=True):
-    """The whole study from its parameters: makes the grains, crushes them (study), writes the
-    files into output when given. Returns the StudyTable."""
-    grains = parameters.grains()
+def read_grains(path):
+    """The grains (list of TetMesh, as crushed) stored in a crushing results file: to crush the
+    same meshes again (gmsh may mesh the paper's cospherical grains differently in another process)."""
+    from .meshing import TetMesh
+    from .results import open_results
+
+    with open_results(path, "crushing") as h5:
+        if "grains" not in h5:
+            raise ValueError(f"{path}: no grains in this results file")
+        return [TetMesh(h5[f"grains/{i}/points"][()], h5[f"grains/{i}/tets"][()]) for i in range(len(h5["grains"]))]
+
+
+def run_study(parameters, output=None, *, workers=None, progress=True, grains=None):
+    """The whole study from its parameters: makes the grains (or takes ``grains``, a list of
+    TetMesh crushed where they are, e.g. read_grains of an earlier results file), crushes them
+    (study), writes the files into output when given. Returns the StudyTable."""
+    if grains is None:
+        grains = parameters.grains()
     return study(grains, parameters.cohesions, parameters, workers=workers, output=output, progress=progress)

@@ -246,7 +246,7 @@ def grain_impact(cohesion, speed=2.0, max_size=0.04, n_subgrains=12, seed=3, den
 
 
 def grain_crushing(mesh, cohesion, *, dt=2e-5, density=2700.0, friction=0.5, plate_half_extents=None,
-                   plate_density=2700.0, gravity=(0.0, 0.0, -9.81), tolerance=1e-6, max_iterations=5000,
+                   plate_density=10.0, gravity=(0.0, 0.0, -9.81), tolerance=1e-6, max_iterations=5000,
                    breaking="status", row_order_seed=None, young_modulus=None):
     """Paper §3's single-grain crushing scene (crushing.crush runs it): a breakable grain between a
     fixed lower plate and an upper plate that may move along z only (x, y and rotations locked).
