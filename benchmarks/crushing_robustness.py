@@ -1,0 +1,156 @@
+"""How much of Fig. 3 is numerics (issue #8 §4): the crushing study under changed numerical and
+unstated protocol settings, on the same grains, one line per setting.
+
+For each setting: the median breakage force per cohesion (runs that split), its ratio to the
+baseline's, the number split / censored / dynamic, and the run time of the whole study (CPU seconds
+of the crushes, summed over the workers, and wall seconds): run time against error.
+
+Settings (name: what changes from the baseline, the crushing defaults):
+  baseline        tolerance 1e-6, load rate 0.015 c, dt 2e-5 (crushing.DEFAULT_TOLERANCE, ...)
+  tol_1e-4        tolerance 1e-4 (LMGC90's usual)      tol_1e-7    tolerance 1e-7
+  dt_half         dt 1e-5                              rate_half   load rate 0.0075 c
+  shuffle         each step's rows solved in a random order (World.row_order_seed)
+  no_gravity      gravity off                          uncompensated  plate weight not compensated
+  fixed_rate      load rate 1500 N/s at every cohesion (not scaled with c: LMGC90's rate at 100 kPa)
+  heavy_plate     plate density 2700 kg/m^3 (issue #8's signature) instead of crushing.PLATE_DENSITY
+  subgrains_8 / subgrains_20   the same grains meshed into ~8 / ~20 tetrahedra
+  elastic, elastic_tol_1e-4, elastic_shuffle   elastic-brittle bonds, E = 1e9 Pa (World.add_grain's
+                  young_modulus), at tolerance 1e-6 / 1e-4 / with shuffled rows (issue #8 §1b)
+
+  nice .venv/bin/python benchmarks/crushing_robustness.py --grains 5 --settings baseline,tol_1e-4
+  (--meshes out/paper5/results.h5: crush the meshes of an earlier run; --out: folder of the CSV/PNG)
+
+Writes crushing_robustness.csv (appended as each setting finishes) and crushing_robustness.png.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+
+from grainbreak import crushing
+
+SETTINGS = {
+    "baseline": {},
+    "tol_1e-4": {"tolerance": 1e-4},
+    "tol_1e-7": {"tolerance": 1e-7},
+    "dt_half": {"dt": 1e-5},
+    "rate_half": {"rate_coefficient": crushing.RATE_COEFFICIENT / 2},
+    "shuffle": {"shuffle_rows": True},
+    "no_gravity": {"gravity": (0.0, 0.0, 0.0)},
+    "uncompensated": {"compensate_plate_weight": False},
+    "fixed_rate": {"fixed_load_rate": crushing.RATE_COEFFICIENT * 1e5},
+    "heavy_plate": {"plate_density": 2700.0},
+    "elastic": {"young_modulus": 1e9},
+    "elastic_tol_1e-4": {"young_modulus": 1e9, "tolerance": 1e-4},
+    "elastic_shuffle": {"young_modulus": 1e9, "shuffle_rows": True},
+    "subgrains_8": {"n_subgrains": 8},
+    "subgrains_20": {"n_subgrains": 20},
+}
+COLUMNS = ("setting", "cohesion", "n", "n_split", "n_censored", "n_dynamic", "median", "median_ratio",
+           "per_grain_median_ratio", "cpu_seconds", "wall_seconds", "sweeps")
+DEFAULT_OUT = Path(__file__).parent / "results" / "intel-xeon-processor-2cpu"
+
+
+def reference_of(name):
+    """The setting a setting is compared with: elastic_* with elastic, the others with baseline."""
+    return "elastic" if name.startswith("elastic_") else "baseline"
+
+
+def grains_for(setting, parameters, base_grains):
+    """The study's grains for a setting: the baseline's, or the same vertices remeshed."""
+    if parameters.n_subgrains == crushing.CrushingStudy().n_subgrains or base_grains is None:
+        return base_grains if base_grains is not None else parameters.grains()
+    return parameters.grains()
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--grains", type=int, default=15, help="grains per cohesion (default 15, the paper's)")
+    parser.add_argument("--cohesions", default="1,10,100,1000,10000", help="kPa, comma-separated")
+    parser.add_argument("--settings", default=",".join(SETTINGS), help="comma-separated names (default: all)")
+    parser.add_argument("--meshes", help="results.h5 of an earlier crush run: crush its meshes")
+    parser.add_argument("--workers", type=int, default=None, help="processes (default: every core)")
+    parser.add_argument("--out", default=str(DEFAULT_OUT), help="output folder")
+    args = parser.parse_args(argv)
+    cohesions = tuple(1e3 * float(c) for c in args.cohesions.split(","))
+    names = args.settings.split(",")
+    for name in names:
+        if name not in SETTINGS:
+            raise SystemExit(f"unknown setting {name!r}: choose among {', '.join(SETTINGS)}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    base_grains = crushing.read_grains(args.meshes) if args.meshes else None
+    n_grains = len(base_grains) if base_grains is not None else args.grains
+    base = crushing.CrushingStudy(n_grains=n_grains, cohesions=cohesions)
+    if base_grains is None:
+        base_grains = base.grains()
+    path = out / "crushing_robustness.csv"
+    with open(path, "w", newline="") as f:
+        csv.writer(f).writerow(COLUMNS)
+    tables, times = {}, {}
+    for name in names:
+        parameters = dataclasses.replace(base, **SETTINGS[name])
+        grains = grains_for(name, parameters, base_grains)
+        t0 = time.perf_counter()
+        table = crushing.study(grains, cohesions, parameters, workers=args.workers, progress=False)
+        wall = time.perf_counter() - t0
+        tables[name], times[name] = table, (float(table.runs["cpu_seconds"].sum()), wall)
+        reference = tables.get(reference_of(name), table)
+        with open(path, "a", newline="") as f:
+            writer = csv.writer(f)
+            for k, c in enumerate(table.summary["cohesion"]):
+                median = table.summary["median"][k]
+                ratio = median / reference.summary["median"][k]
+                # Per grain: force / baseline force, over the grains that split in both.
+                sel = table.runs["cohesion"] == c
+                mine, theirs = table.runs["force"][sel], reference.runs["force"][reference.runs["cohesion"] == c]
+                both = np.isfinite(mine) & np.isfinite(theirs) & (theirs > 0)
+                per_grain = float(np.median(mine[both] / theirs[both])) if both.any() and len(mine) == len(theirs) else np.nan
+                writer.writerow([name, c, table.summary["n"][k], table.summary["n_split"][k],
+                                 table.summary["n_censored"][k], table.summary["n_dynamic"][k], repr(float(median)),
+                                 repr(float(ratio)), repr(per_grain), f"{times[name][0]:.2f}", f"{wall:.2f}",
+                                 int(table.runs["sweeps"][sel].sum())])
+        print(f"{name:>14}: medians {np.array2string(table.summary['median'], precision=4)} N, "
+              f"split {table.summary['n_split'].tolist()}, {times[name][0]:.1f} CPU s, {wall:.1f} s wall", flush=True)
+        plot(tables, times, out / "crushing_robustness.png")
+    print(f"wrote {path} and crushing_robustness.png")
+
+
+def plot(tables, times, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.5))
+    for name, table in tables.items():
+        s = table.summary
+        left.plot(s["cohesion"] / 1e3, s["median"], "o-", label=name, lw=2 if name in ("baseline", "elastic") else 1)
+        reference = tables.get(reference_of(name))
+        if reference is not None:
+            change = 100 * np.expm1(np.nanmedian(np.abs(np.log(s["median"] / reference.summary["median"]))))
+            right.scatter(times[name][0], change)
+            right.annotate(name, (times[name][0], change), fontsize=7)
+    lm = np.array(sorted(crushing.LMGC90_MEDIANS.items()))
+    left.plot(lm[:, 0] / 1e3, lm[:, 1], "kD:", mfc="none", label="LMGC90, issue #8")
+    left.set_xscale("log")
+    left.set_yscale("log")
+    left.set_xlabel("cohesion (kPa)")
+    left.set_ylabel("median breakage force (N)")
+    left.legend(fontsize=7)
+    left.grid(True, which="both", alpha=0.3)
+    right.set_xlabel("CPU seconds of the study")
+    right.set_ylabel("median |change| of the medians (%)\n(vs baseline; elastic_* vs elastic)")
+    right.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
