@@ -1,6 +1,7 @@
 // The World: bodies, contact detection and the Moreau-Jean time step (MODEL.md §2-§4, §6).
 #pragma once
 #include <map>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -73,8 +74,12 @@ class World {
   void set_row_order_seed(long long seed) { row_order_seed_ = seed; }
   long long row_order_seed() const { return row_order_seed_; }
 
-  // Bonds: bodies must share a face (found geometrically); c_t < 0 means c_t = c_n. Returns the bond index.
-  int add_bond(int body_a, int body_b, double cohesion_n, double cohesion_t);
+  // Bonds: bodies must share a face (found geometrically); c_t < 0 means c_t = c_n. Stiffnesses
+  // per unit area (N/m^3) make the bond elastic-brittle; none: rigid (the default); k_t alone is
+  // an error, k_n alone gives k_t = k_n / 2.5 (an isotropic material of Poisson ratio 0.25).
+  // Returns the bond index.
+  int add_bond(int body_a, int body_b, double cohesion_n, double cohesion_t,
+               std::optional<double> stiffness_n = std::nullopt, std::optional<double> stiffness_t = std::nullopt);
   const std::vector<Bond>& bonds() const { return bonds_; }
   void break_bond(int bond);  // by hand: every point of the bond becomes a plain Coulomb point
   // Fragment label of every body (connected by intact bond points).
