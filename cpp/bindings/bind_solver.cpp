@@ -6,6 +6,7 @@
 #include "bindings.hpp"
 #include "grainbreak/frictional_problem.hpp"
 #include "grainbreak/local_solver.hpp"
+#include "grainbreak/newton_solver.hpp"
 
 namespace py = pybind11;
 using namespace grainbreak;
@@ -32,6 +33,22 @@ FrictionProblemData make_problem(py::array_t<int, py::array::c_style | py::array
   p.q = to_vector(q);
   p.mu = to_vector(mu);
   return p;
+}
+
+using Solver = SolveInfo (*)(const PreparedProblem&, std::vector<double>&, double, int);
+
+// The solver named `method`; InputError naming it and the allowed ones otherwise.
+Solver solve_method(const std::string& method) {
+  if (method == "nlgs") return [](const PreparedProblem& P, std::vector<double>& r, double tol, int it) {
+    return solve_nlgs(P, r, tol, it);
+  };
+  if (method == "hybrid") return [](const PreparedProblem& P, std::vector<double>& r, double tol, int it) {
+    return solve_hybrid(P, r, tol, it);
+  };
+  if (method == "newton") return [](const PreparedProblem& P, std::vector<double>& r, double tol, int it) {
+    return solve_newton(P, r, tol, it);
+  };
+  throw InputError("unknown solver method '" + method + "': expected 'nlgs', 'hybrid' or 'newton'");
 }
 
 }  // namespace
@@ -62,13 +79,14 @@ void bind_solver(py::module_& m) {
       .def_property_readonly("contacts", [](const PreparedProblem& P) { return P.data.contacts; })
       .def(
           "solve",
-          [](const PreparedProblem& P, double tolerance, int max_iterations, py::object r0) {
+          [](const PreparedProblem& P, double tolerance, int max_iterations, py::object r0, const std::string& method) {
             std::vector<double> r;
             if (!r0.is_none()) r = to_vector(py::array_t<double, py::array::c_style | py::array::forcecast>(r0));
+            const auto solver = solve_method(method);
             SolveInfo info;
             {
               py::gil_scoped_release release;
-              info = solve_nlgs(P, r, tolerance, max_iterations);
+              info = solver(P, r, tolerance, max_iterations);
             }
             const std::vector<double> u = velocity(P.data, r);
             py::dict d;
@@ -76,11 +94,13 @@ void bind_solver(py::module_& m) {
             d["iterations"] = info.iterations;
             d["converged"] = info.converged;
             d["seconds"] = info.seconds;
+            if (method != "nlgs") d["newton_iterations"] = info.newton_iterations;
             return py::make_tuple(py::array_t<double>(r.size(), r.data()),
                                   py::array_t<double>(u.size(), u.data()), d);
           },
-          py::arg("tolerance"), py::arg("max_iterations"), py::arg("r0") = py::none(),
-          "NLGS from r0 (default 0); returns (r, u, info).");
+          py::arg("tolerance"), py::arg("max_iterations"), py::arg("r0") = py::none(), py::arg("method") = "nlgs",
+          "Solves from r0 (default 0) by method 'nlgs' (sweeps), 'hybrid' (NLGS, then semismooth Newton "
+          "when NLGS stalls) or 'newton' (Newton alone); returns (r, u, info).");
 
   m.def(
       "frictional_error",

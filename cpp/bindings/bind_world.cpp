@@ -6,6 +6,7 @@
 #include <cstdio>
 
 #include "bindings.hpp"
+#include "grainbreak/row_problem.hpp"
 #include "grainbreak/world.hpp"
 
 namespace py = pybind11;
@@ -121,7 +122,54 @@ void bind_world(py::module_& m) {
           "apply_force", [](World& w, int body, const Vec3& force, const Vec3& torque) { w.apply_force(body, force, torque); },
           py::arg("body"), py::arg("force"), py::arg("torque") = Vec3::Zero(),
           "External force (N) at the centre of mass and torque (N m), world frame, kept until changed.")
-      .def("set_solver", &World::set_solver, py::arg("tolerance"), py::arg("max_iterations"))
+      .def(
+          "set_solver",
+          [](World& w, double tolerance, int max_iterations, const std::string& method) {
+            if (method != "nlgs" && method != "hybrid")
+              throw InputError("set_solver: unknown solver method '" + method + "': expected 'nlgs' or 'hybrid'");
+            w.set_solver(tolerance, max_iterations);
+            w.set_solver_method(method == "hybrid" ? SolverMethod::hybrid : SolverMethod::nlgs);
+          },
+          py::arg("tolerance"), py::arg("max_iterations"), py::arg("method") = "nlgs",
+          "Solver of the steps: tolerance on the MODEL.md §6 error, max_iterations, method 'nlgs' (sweeps) or "
+          "'hybrid' (NLGS, then semismooth Newton when NLGS stalls; max_iterations bounds both together).")
+      .def(
+          "local_problem",
+          [](const World& w) {
+            if (w.rows().empty()) throw InputError("local_problem: the last step has no contact or bond point (step first)");
+            std::vector<double> r;
+            const FrictionProblemData p = row_problem(w.rows(), w.inverse_masses(), &r);
+            const std::vector<double> u = velocity(p, r);
+            const py::ssize_t n = py::ssize_t(w.rows().size());
+            py::array_t<double> shift(n);
+            py::array_t<int> a(n), b(n);
+            py::array_t<double> basis({n, py::ssize_t(3), py::ssize_t(3)});
+            for (py::ssize_t k = 0; k < n; ++k) {
+              for (int i = 0; i < 3; ++i)
+                for (int j = 0; j < 3; ++j) basis.mutable_at(k, i, j) = w.rows()[k].basis(i, j);
+              shift.mutable_at(k) = w.rows()[k].shift;
+              a.mutable_at(k) = w.rows()[k].a;
+              b.mutable_at(k) = w.rows()[k].b;
+            }
+            py::dict d;
+            d["row_ptr"] = py::array_t<int>(p.row_ptr.size(), p.row_ptr.data());
+            d["col_index"] = py::array_t<int>(p.col_index.size(), p.col_index.data());
+            d["values"] = py::array_t<double>(p.values.size(), p.values.data());
+            d["q"] = py::array_t<double>(p.q.size(), p.q.data());
+            d["mu"] = py::array_t<double>(p.mu.size(), p.mu.data());
+            d["r"] = py::array_t<double>(r.size(), r.data());
+            d["u"] = py::array_t<double>(u.size(), u.data());
+            d["shift"] = shift;
+            d["body_a"] = a;
+            d["body_b"] = b;
+            d["basis"] = basis;
+            return d;
+          },
+          "The last step's problem u = W r + q over its points (bond points first, then contacts()'s), "
+          "with its solution, as arrays: W in CSR (row_ptr, col_index, values; 3 rows per point, (n, t1, t2)), "
+          "q, mu, r, u; bond points in shifted variables r~_n = r_n + shift (shift = c_n S h, 0 on contact "
+          "points), q~ = q - W shift e_n, mu = c_t / c_n; body_a, body_b and basis (rows n, t1, t2, world) per point: "
+          "r acts as +basis^T r on body_b and its opposite on body_a.")
       .def("set_pair_friction", &World::set_pair_friction, py::arg("material_a"), py::arg("material_b"), py::arg("mu"),
            "Coulomb coefficient between two materials (as LMGC90's contact-behaviour tables).")
       .def(

@@ -185,12 +185,7 @@ PreparedProblem prepare(FrictionProblemData problem) {
   return P;
 }
 
-SolveInfo solve_nlgs(const PreparedProblem& prepared, std::vector<double>& r, double tolerance,
-                     int max_iterations) {
-  const FrictionProblemData& p = prepared.data;
-  const std::vector<LocalProblem>& local = prepared.local;
-  const BlockColumns& B = prepared.blocks;
-  const double norm_q2 = prepared.norm_q2;
+void check_initial_guess(const FrictionProblemData& p, std::vector<double>& r) {
   const int nc = p.contacts;
   if (r.empty()) r.assign(3 * nc, 0.0);  // no initial guess: r = 0
   if (long(r.size()) != 3L * nc)
@@ -198,6 +193,16 @@ SolveInfo solve_nlgs(const PreparedProblem& prepared, std::vector<double>& r, do
                      std::to_string(nc) + " contacts = " + std::to_string(3 * nc));
   for (std::size_t k = 0; k < r.size(); ++k)
     if (!std::isfinite(r[k])) throw InputError("frictional problem: r0[" + std::to_string(k) + "] is not finite");
+}
+
+SolveInfo solve_nlgs(const PreparedProblem& prepared, std::vector<double>& r, double tolerance,
+                     int max_iterations) {
+  const FrictionProblemData& p = prepared.data;
+  const std::vector<LocalProblem>& local = prepared.local;
+  const BlockColumns& B = prepared.blocks;
+  const double norm_q2 = prepared.norm_q2;
+  const int nc = p.contacts;
+  check_initial_guess(p, r);
 
   // u = W r + q is kept up to date: each local update d = r_i' - r_i adds column block i times d
   // (the same work as Siconos' row-block product), so the full error costs O(n) per sweep. Round-off

@@ -20,6 +20,7 @@ struct FrictionProblemData {
 struct SolveInfo {
   double error = 0;       // MODEL.md §6 error at exit
   int iterations = 0;     // sweeps done
+  int newton_iterations = 0;  // Newton iterations done (newton_solver.hpp; 0 for NLGS)
   bool converged = false;
   double seconds = 0;     // wall time of the sweeps
 };
@@ -52,6 +53,9 @@ struct PreparedProblem {
 
 // Validates (InputError naming the culprit) and precomputes.
 PreparedProblem prepare(FrictionProblemData problem);
+
+// An initial guess r: empty becomes 0; otherwise 3 finite values per contact, else InputError.
+void check_initial_guess(const FrictionProblemData& problem, std::vector<double>& r);
 
 // Nonlinear Gauss-Seidel with the exact local solver; r is the initial guess (empty: 0; otherwise
 // 3 per contact, else InputError) and the result.

@@ -69,10 +69,14 @@ inline Vec3 world_impulse(const ContactRow& row, const Vec3& r) { return row.bas
 // The point's Delassus block W = J M^-1 J^T.
 Mat3 delassus_block(const ContactRow& row, const std::vector<InverseMass>& inv);
 
+// Which solver a World step uses: NLGS sweeps, or the hybrid NLGS + Newton (row_problem.hpp).
+enum class SolverMethod : int8_t { nlgs = 0, hybrid = 1 };
+
 // Solver settings with their defaults.
 struct NlgsSettings {
   double tolerance = 1e-4;   // on the MODEL.md §6 error
-  int max_iterations = 1000;  // sweeps
+  int max_iterations = 1000;  // sweeps (hybrid: sweeps and Newton iterations)
+  SolverMethod method = SolverMethod::nlgs;
 };
 
 struct NlgsResult {

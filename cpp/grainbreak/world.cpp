@@ -6,6 +6,8 @@
 #include <cmath>
 #include <unordered_map>
 
+#include "grainbreak/row_problem.hpp"
+
 namespace grainbreak {
 
 namespace {
@@ -389,7 +391,9 @@ const StepStats& World::step() {
 
   // NLGS.
   const auto t_solve = Clock::now();
-  const NlgsResult res = solve_nlgs(rows_, velocities_, inv, settings_.solver);
+  const NlgsResult res = settings_.solver.method == SolverMethod::hybrid
+                             ? solve_rows_hybrid(rows_, velocities_, inv, settings_.solver)
+                             : solve_nlgs(rows_, velocities_, inv, settings_.solver);
   stats_.solver_seconds = seconds_since(t_solve);
   stats_.iterations = res.iterations;
   stats_.error = res.error;
@@ -459,6 +463,7 @@ const StepStats& World::step() {
     s.velocity = v1;
     s.angular_velocity = w1;
   }
+  inverse_masses_.swap(inv);
   time_ += h;
   ++step_count_;
   return stats_;

@@ -56,6 +56,7 @@ class World {
   void impose_velocity(int body, const std::array<bool, 6>& imposed, const Vec6& value);
   void apply_force(int body, const Vec3& force, const Vec3& torque);
   void set_solver(double tolerance, int max_iterations);
+  void set_solver_method(SolverMethod method) { settings_.solver.method = method; }
 
   // Bonds: bodies must share a face (found geometrically); c_t < 0 means c_t = c_n. Returns the bond index.
   int add_bond(int body_a, int body_b, double cohesion_n, double cohesion_t);
@@ -74,6 +75,9 @@ class World {
   const BodyDrive& drive(int i) const { return drives_.at(check(i)); }
   Vec3 reaction(int i) const { return reactions_.at(check(i)); }  // N, over the last step
   const std::vector<ContactRecord>& contacts() const { return records_; }
+  // The last step's rows (bond points first) and inverse masses: its problem (row_problem.hpp).
+  const std::vector<ContactRow>& rows() const { return rows_; }
+  const std::vector<InverseMass>& inverse_masses() const { return inverse_masses_; }
   const StepStats& stats() const { return stats_; }
   const WorldSettings& settings() const { return settings_; }
   double time() const { return time_; }
@@ -110,6 +114,7 @@ class World {
   std::vector<ContactRow> rows_;  // bond points first, then contact points
   std::vector<std::pair<int, int>> bond_rows_;  // (bond, point) of each leading bond row
   std::vector<Vec6> velocities_;
+  std::vector<InverseMass> inverse_masses_;  // of the last step (at its q_m)
   std::vector<ContactRecord> records_;
   std::vector<Vec3> reactions_;
 

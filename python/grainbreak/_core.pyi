@@ -13,9 +13,9 @@ class PreparedFrictionProblem:
     """
     def __init__(self, row_ptr: typing.Annotated[numpy.typing.ArrayLike, numpy.int32], col_index: typing.Annotated[numpy.typing.ArrayLike, numpy.int32], values: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], q: typing.Annotated[numpy.typing.ArrayLike, numpy.float64], mu: typing.Annotated[numpy.typing.ArrayLike, numpy.float64]) -> None:
         ...
-    def solve(self, tolerance: typing.SupportsFloat | typing.SupportsIndex, max_iterations: typing.SupportsInt | typing.SupportsIndex, r0: typing.Any = None) -> tuple[numpy.typing.NDArray[numpy.float64], numpy.typing.NDArray[numpy.float64], dict]:
+    def solve(self, tolerance: typing.SupportsFloat | typing.SupportsIndex, max_iterations: typing.SupportsInt | typing.SupportsIndex, r0: typing.Any = None, method: str = 'nlgs') -> tuple[numpy.typing.NDArray[numpy.float64], numpy.typing.NDArray[numpy.float64], dict]:
         """
-        NLGS from r0 (default 0); returns (r, u, info).
+        Solves from r0 (default 0) by method 'nlgs' (sweeps), 'hybrid' (NLGS, then semismooth Newton when NLGS stalls) or 'newton' (Newton alone); returns (r, u, info).
         """
     @property
     def contacts(self) -> int:
@@ -90,8 +90,14 @@ class World:
         """
         Coulomb coefficient between two materials (as LMGC90's contact-behaviour tables).
         """
-    def set_solver(self, tolerance: typing.SupportsFloat | typing.SupportsIndex, max_iterations: typing.SupportsInt | typing.SupportsIndex) -> None:
-        ...
+    def set_solver(self, tolerance: typing.SupportsFloat | typing.SupportsIndex, max_iterations: typing.SupportsInt | typing.SupportsIndex, method: str = 'nlgs') -> None:
+        """
+        Solver of the steps: tolerance on the MODEL.md §6 error, max_iterations, method 'nlgs' (sweeps) or 'hybrid' (NLGS, then semismooth Newton when NLGS stalls; max_iterations bounds both together).
+        """
+    def local_problem(self) -> dict:
+        """
+        The last step's problem u = W r + q over its points (bond points first, then contacts()'s), with its solution, as arrays: W in CSR (row_ptr, col_index, values; 3 rows per point, (n, t1, t2)), q, mu, r, u; bond points in shifted variables r~_n = r_n + shift (shift = c_n S h, 0 on contact points), q~ = q - W shift e_n, mu = c_t / c_n; body_a, body_b and basis (rows n, t1, t2, world) per point: r acts as +basis^T r on body_b and its opposite on body_a.
+        """
     def step(self, n: typing.SupportsInt | typing.SupportsIndex = 1) -> None:
         """
         Advance n steps. A step that does not converge raises a ConvergenceWarning.

@@ -19,7 +19,7 @@ import numpy as np
 
 from . import _core
 
-__all__ = ["CSRMatrix", "FrictionProblem", "FclibFormatError", "frictional_error"]
+__all__ = ["CSRMatrix", "FrictionProblem", "FclibFormatError", "frictional_error", "write_fclib"]
 
 
 class FclibFormatError(ValueError):
@@ -98,6 +98,9 @@ class CSRMatrix:
 
     def __repr__(self) -> str:
         return f"CSRMatrix(shape={self.shape}, nnz={self.nnz})"
+
+
+SOLVE_METHODS = ("nlgs", "hybrid", "newton")
 
 
 def _as_csr(W) -> CSRMatrix:
@@ -312,6 +315,10 @@ class FrictionProblem:
         except ValueError as e:
             raise FclibFormatError(str(e)) from None
 
+    def write_fclib(self, path, r=None, u=None, title: str | None = None, description: str | None = None) -> None:
+        """Writes the problem (and a solution r, u if given) as an fclib_local HDF5 file (:func:`write_fclib`)."""
+        write_fclib(path, self.W, self.q, self.mu, r=r, u=u, title=title, description=description)
+
     def velocity(self, r) -> np.ndarray:
         """u = W r + q."""
         return self.W @ np.asarray(r, dtype=np.float64) + self.q
@@ -320,13 +327,22 @@ class FrictionProblem:
         """MODEL.md §6 error of r (numpy, independent of the solver)."""
         return frictional_error(self.W, self.q, self.mu, r)
 
-    def solve(self, tolerance: float = 1e-8, max_iterations: int = 100000, r0=None
+    def solve(self, tolerance: float = 1e-8, max_iterations: int = 100000, r0=None, method: str = "nlgs"
               ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
-        """NLGS with the exact local solver from r0 (default 0).
+        """Solves from r0 (default 0) by ``method``:
 
-        Returns (r, u, info), info = {error, iterations, converged, seconds}; never raises on
+        - ``"nlgs"`` (default): NLGS sweeps with the exact local solver; ``max_iterations`` sweeps.
+        - ``"hybrid"``: NLGS sweeps, switching to a semismooth Newton method on the Alart-Curnier
+          function (sparse LU) when NLGS's rate of progress stalls, back to sweeps if Newton's line
+          search fails; ``max_iterations`` bounds sweeps and Newton iterations together.
+        - ``"newton"``: the Newton method alone (from r0), ``max_iterations`` Newton iterations.
+
+        Returns (r, u, info), info = {error, iterations (sweeps), converged, seconds} and, for
+        "hybrid" and "newton", newton_iterations. The error is MODEL.md §6's. Never raises on
         non-convergence: check ``info["converged"]``.
         """
+        if method not in SOLVE_METHODS:
+            raise ValueError(f"unknown solver method {method!r}: expected one of {', '.join(map(repr, SOLVE_METHODS))}")
         if not (tolerance >= 0):
             raise ValueError(f"tolerance must be >= 0, got {tolerance}")
         if int(max_iterations) < 0:
@@ -340,8 +356,55 @@ class FrictionProblem:
         if self._prepared is None:  # validated and precomputed in C++ once, on the first solve
             self._prepared = _core.PreparedFrictionProblem(self.W.row_ptr, self.W.col_index, self.W.values,
                                                            self.q, self.mu)
-        return self._prepared.solve(float(tolerance), int(max_iterations), r0)
+        return self._prepared.solve(float(tolerance), int(max_iterations), r0, method)
 
     def __repr__(self) -> str:
         label = f" {self.name!r}" if self.name else ""
         return f"<FrictionProblem{label}: {self.contacts} contacts, W nnz={self.W.nnz}>"
+
+
+def write_fclib(path, W, q, mu, r=None, u=None, title: str | None = None, description: str | None = None) -> None:
+    """Writes u = W r + q as an fclib ``fclib_local`` HDF5 file, the layout of fclib's fclib_write_local
+    and fclib_write_solution (what :meth:`FrictionProblem.from_fclib` reads):
+
+    ``fclib_local/spacedim`` = 3; ``fclib_local/W/{m, n, nz = -2 (compressed rows), nzmax, p, i, x}``
+    (int32 indices); ``fclib_local/vectors/{q, mu}``; ``fclib_local/info/{title, description,
+    math_info}`` (strings, when given); and, when r is given, ``solution/{r, u}`` (u = W r + q if
+    not given). W: dense, :class:`CSRMatrix` or scipy.sparse; q, r, u: (3n,); mu: (n,).
+    """
+    import h5py
+
+    W = _as_csr(W)
+    q = np.asarray(q, dtype=np.float64).ravel()
+    mu = np.asarray(mu, dtype=np.float64).ravel()
+    m = W.shape[0]
+    if W.shape != (m, m) or m != 3 * mu.size or q.size != m:
+        raise ValueError(f"write_fclib: W is {W.shape}, q has {q.size} and mu {mu.size} entries; "
+                         f"expected W 3n x 3n, q 3n, mu n")
+    with h5py.File(os.fspath(path), "w") as h:
+        g = h.create_group("fclib_local")
+        g.create_dataset("spacedim", data=np.array([3], dtype=np.int32))
+        w = g.create_group("W")
+        for key, value in (("m", m), ("n", m), ("nz", -2), ("nzmax", W.nnz)):
+            w.create_dataset(key, data=np.array([value], dtype=np.int32))
+        w.create_dataset("p", data=W.row_ptr.astype(np.int32))
+        w.create_dataset("i", data=W.col_index.astype(np.int32))
+        w.create_dataset("x", data=W.values)
+        v = g.create_group("vectors")
+        v.create_dataset("q", data=q)
+        v.create_dataset("mu", data=mu)
+        info = {"title": title, "description": description,
+                "math_info": "u = W r + q, 0 <= r_n _|_ u_n >= 0, Coulomb cone |r_t| <= mu r_n per contact"}
+        if title or description:
+            gi = g.create_group("info")
+            for key, text in info.items():
+                if text:
+                    gi.create_dataset(key, data=np.bytes_(text.encode()))
+        if r is not None:
+            r = np.asarray(r, dtype=np.float64).ravel()
+            if r.size != m:
+                raise ValueError(f"write_fclib: r has {r.size} entries, expected {m}")
+            u = W @ r + q if u is None else np.asarray(u, dtype=np.float64).ravel()
+            sol = h.create_group("solution")
+            sol.create_dataset("r", data=r)
+            sol.create_dataset("u", data=u)

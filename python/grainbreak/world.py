@@ -42,6 +42,29 @@ class World(_core.World):
         self._grains.append(bodies)
         return len(self._grains) - 1, bodies
 
+    def dump_fclib(self, path, title: str | None = None) -> None:
+        """Writes the last step's problem (W, q, mu) and the World's solution (r, u) as an fclib_local
+        HDF5 file (:func:`grainbreak.fclib.write_fclib`), readable by
+        :meth:`grainbreak.FrictionProblem.from_fclib` and fclib's tools.
+
+        Points are ordered as in :meth:`local_problem`: bond points first, then those of
+        :meth:`contacts`; unknowns (n, t1, t2) in each point's frame. W assembles the Delassus blocks
+        J_a M^-1 J_b^T between points sharing a body (at the step's q_m). Bond points are written in
+        shifted variables (MODEL.md §6): r~_n = r_n + c_n S h, q~ = q - W (c_n S h e_n), mu = c_t / c_n, so
+        the file is a plain Coulomb problem whose solution gives the bonds' impulses back as
+        r_n = r~_n - c_n S h. ValueError if the last step had no point.
+        """
+        from .fclib import CSRMatrix, write_fclib
+
+        p = self.local_problem()
+        n = p["mu"].size
+        W = CSRMatrix(p["row_ptr"], p["col_index"], p["values"], (3 * n, 3 * n))
+        description = (f"grainbreak World step {self.step_count} (t = {self.time:.9g} s, dt = {self.dt:.9g} s): "
+                       f"{n} points, of which {int(np.count_nonzero(p['shift']))} intact bond points in "
+                       "shifted variables")
+        write_fclib(path, W, p["q"], p["mu"], r=p["r"], u=p["u"],
+                    title=title or f"grainbreak step {self.step_count}", description=description)
+
     @property
     def grains(self):
         """Body indices of each grain added with add_grain (list of arrays)."""

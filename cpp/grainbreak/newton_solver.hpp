@@ -1,0 +1,40 @@
+// Semismooth Newton on the Alart-Curnier formulation of a given problem u = W r + q, and the hybrid
+// solver: NLGS sweeps, switching to Newton when their rate of progress stalls.
+#pragma once
+#include <vector>
+
+#include "grainbreak/frictional_problem.hpp"
+
+namespace grainbreak {
+
+// Settings of the Newton iteration and of the hybrid's switch, with their defaults.
+struct NewtonSettings {
+  int sweeps_per_check = 10;   // NLGS sweeps between two looks at their rate of progress
+  // Switch to Newton when the sweeps NLGS still needs at its last rate would take longer than
+  // newton_iterations_expected Newton iterations. Until one is measured, a Newton iteration is
+  // estimated at newton_cost_sweeps x (nnz(W) / contacts) sweeps.
+  double newton_iterations_expected = 15;
+  double newton_cost_sweeps = 3;
+  int newton_per_try = 40;     // Newton iterations before going back to NLGS sweeps
+  int stall_iterations = 10;   // a try ends when the error did not halve over this many iterations
+  double armijo = 1e-4;        // sufficient decrease of the merit |phi|^2 / 2 along the step
+  int window = 5;              // nonmonotone line search: decrease below the largest of the last `window` merits
+  int max_halvings = 30;       // line search: step lengths 1, 1/2, ... 2^-max_halvings
+  double max_regularization = 1e-2;  // cap of lambda in J + lambda I
+};
+
+// Newton on the Alart-Curnier function from r (empty: 0), at most max_iterations iterations, stopping
+// when the MODEL.md §6 error is <= tolerance. Leaves in r the iterate of lowest error seen.
+// info.iterations counts no sweeps here; info.newton_iterations the Newton iterations done.
+SolveInfo solve_newton(const PreparedProblem& problem, std::vector<double>& r, double tolerance,
+                       int max_iterations, const NewtonSettings& settings = {});
+
+// NLGS sweeps from r (empty: 0); when the sweeps NLGS still needs at its rate would cost more than
+// a Newton polish, Newton from the NLGS iterate, and if that stalls, from the initial guess; NLGS
+// again (from the best iterate) when Newton does not converge, with a longer wait before the next
+// try. At most max_iterations sweeps and Newton iterations together. info.iterations counts the
+// sweeps, info.newton_iterations the Newton iterations.
+SolveInfo solve_hybrid(const PreparedProblem& problem, std::vector<double>& r, double tolerance,
+                       int max_iterations, const NewtonSettings& settings = {});
+
+}  // namespace grainbreak

@@ -1,0 +1,113 @@
+"""A World step's problem as an fclib problem (World.dump_fclib, cpp/grainbreak/row_problem) and the
+hybrid solver in World steps (World.set_solver(..., method="hybrid"))."""
+import h5py
+import numpy as np
+import pytest
+
+import grainbreak
+from grainbreak import FrictionProblem, frictional_error, scenes
+
+
+def body_forces(p, r, bodies):
+    """Sum over points of the world impulse each body receives (+basis^T r on b, - on a), #B by 3."""
+    out = np.zeros((bodies, 3))
+    world = np.einsum("kji,kj->ki", p["basis"], r.reshape(-1, 3))
+    np.add.at(out, p["body_b"], world)
+    np.add.at(out, p["body_a"], -world)
+    return out
+
+
+def bonded_grain_on_plate(tolerance):
+    world = grainbreak.World(1e-3, friction=0.5, tolerance=tolerance, max_iterations=100_000)
+    world.add_box((0, 0, -0.05), (0.5, 0.5, 0.05), fixed=True)
+    tets = [world.add_polyhedron(t, 2600.0) for t in scenes.cube_tetrahedra((-0.02, -0.02, 0.0), 0.04)]
+    for i in tets:
+        for j in tets:
+            if i < j:
+                scenes._bond_if_shared(world, i, j, 1e3, None)
+    return world
+
+
+@pytest.mark.parametrize("scene", ["stack", "bonded"])
+def test_dump_fclib_round_trip(tmp_path, scene):
+    tol = 1e-10
+    if scene == "stack":
+        world, _ = scenes.box_stack(3, tolerance=tol, max_iterations=100_000)
+    else:
+        world = bonded_grain_on_plate(tol)
+    world.step(3)
+    assert world.solver_stats["converged"]
+    path = tmp_path / "step.hdf5"
+    world.dump_fclib(path, title="round trip")
+    p = FrictionProblem.from_fclib(path)
+    local = world.local_problem()
+    n = local["mu"].size
+    assert p.contacts == n == world.solver_stats["contacts"]
+    with h5py.File(path, "r") as h:
+        r_world = h["solution/r"][()]
+        u_world = h["solution/u"][()]
+        assert h["fclib_local/info/title"][()] == b"round trip"
+    # The file's solution is the World's impulses (bond points shifted by c_n S h).
+    contacts = world.contacts()
+    nb = n - len(contacts["gap"])
+    np.testing.assert_array_equal(r_world.reshape(-1, 3)[nb:], contacts["impulse"])
+    shift = local["shift"]
+    assert (np.count_nonzero(shift) > 0) == (scene == "bonded")
+    # W is a Delassus matrix: symmetric positive semi-definite.
+    W = p.W.toarray()
+    np.testing.assert_allclose(W, W.T, rtol=0, atol=1e-12 * np.abs(W).max())
+    assert np.linalg.eigvalsh(0.5 * (W + W.T)).min() > -1e-10 * np.abs(W).max()
+    # The World's solution solves the file's problem (the same error measure, up to the World's
+    # normalisation by physical r and q on bond points) and u = W r + q.
+    np.testing.assert_allclose(u_world, W @ r_world + p.q, rtol=0, atol=1e-12 * np.abs(p.q).max())
+    assert frictional_error(p.W, p.q, p.mu, r_world) <= 10 * tol
+    # Solved afresh from r = 0 (r need not be unique where points are redundant; each body's
+    # resultant impulse is): the same resultants as the World's, to the tolerance.
+    unshift = lambda x: x - np.repeat(shift, 3) * np.tile([1.0, 0, 0], n)  # noqa: E731
+    expected = body_forces(local, unshift(r_world), world.num_bodies)
+    for method in ("nlgs", "hybrid"):
+        r, u, info = p.solve(tol, 100_000, method=method)
+        assert info["converged"]
+        np.testing.assert_allclose(body_forces(local, unshift(r), world.num_bodies), expected,
+                                   rtol=0, atol=1e3 * tol * np.abs(expected).max())
+        np.testing.assert_allclose(u, u_world, rtol=0, atol=1e3 * tol * max(1.0, np.abs(p.q).max()))
+
+
+def test_dump_needs_a_step_with_points(tmp_path):
+    world = grainbreak.World(1e-3)
+    world.add_box((0, 0, 0), (0.1, 0.1, 0.1), density=1000.0)
+    world.step()
+    with pytest.raises(ValueError, match="no contact or bond point"):
+        world.dump_fclib(tmp_path / "empty.hdf5")
+
+
+def test_hybrid_world_step_gives_the_analytic_stack_forces():
+    """The hybrid solver in World steps: interface under box k (from the top) carries k m g."""
+    count, g = 4, 9.81
+    w, boxes = scenes.box_stack(count)
+    w.set_solver(1e-10, 100_000, method="hybrid")
+    x0 = w.positions.copy()
+    w.step(1)
+    assert w.solver_stats["converged"] and w.solver_stats["error"] <= 1e-10
+    c = w.contacts()
+    m = w.masses[boxes[0]]
+    for below in range(count):
+        sel = (c["body_a"] == below) & (c["body_b"] == below + 1)
+        assert c["impulse"][sel, 0].sum() / w.dt == pytest.approx((count - below) * m * g, rel=1e-8)
+    w.step(200)
+    assert np.abs(w.positions - x0).max() < 1e-10
+
+
+def test_hybrid_world_keeps_a_bonded_grain_intact_at_rest():
+    world = bonded_grain_on_plate(1e-10)
+    world.set_solver(1e-10, 100_000, method="hybrid")
+    x0 = world.positions.copy()
+    world.step(200)
+    assert world.bonds()["intact"].all()
+    assert np.abs(world.positions - x0).max() < 1e-9
+
+
+def test_set_solver_rejects_an_unknown_method():
+    w = grainbreak.World(1e-3)
+    with pytest.raises(ValueError, match=r"unknown solver method 'newton'.*'nlgs' or 'hybrid'"):
+        w.set_solver(1e-6, 100, method="newton")
