@@ -105,13 +105,20 @@ def run_ours(p: FrictionProblem, tol: float, cap: int, repeats: int) -> dict:
             "reported_error": info["error"]}
 
 
-def run_siconos(problems, tol: float, cap: int, repeats: int, tmp: Path) -> dict:
+def siconos_files(problems, tmp: Path) -> list[str]:
+    """The problems in Siconos' text format in tmp (written once), as paths."""
     files = []
     for name, p in problems:
         path = tmp / f"{name}.dat"
         if not path.exists():
             write_siconos_dat(p, path)
         files.append(str(path))
+    return files
+
+
+def run_siconos(problems, tol: float, cap: int, repeats: int, tmp: Path) -> dict:
+    files = siconos_files(problems, tmp)
+
     def call(max_sweeps):  # (siconos_nsgs.py repeats its solves with the same repeated_times)
         out = subprocess.run([SICONOS_PYTHON, str(HERE / "siconos_nsgs.py"), repr(tol), str(max_sweeps),
                               str(repeats), *files], capture_output=True, text=True, check=True,

@@ -4,7 +4,11 @@
 Runs under Debian's /usr/bin/python3 with python3-siconos (not grainbreak's virtual environment,
 which cannot import Siconos). benchmarks/fclib_nlgs.py calls it as a subprocess:
 
-    /usr/bin/python3 benchmarks/siconos_nsgs.py TOLERANCE MAX_SWEEPS REPEATS FILE.dat [FILE.dat ...]
+    /usr/bin/python3 benchmarks/siconos_nsgs.py [--solver NSGS|NSN_AC] TOLERANCE MAX_SWEEPS REPEATS FILE.dat [FILE.dat ...]
+
+--solver NSN_AC runs Siconos' nonsmooth Newton on the Alart-Curnier function
+(SICONOS_FRICTION_3D_NSN_AC, every option at its default except the tolerance and the iteration cap,
+which MAX_SWEEPS then counts) instead of NSGS (the default); benchmarks/fclib_work_precision.py uses both.
 
 Each FILE.dat is a problem in Siconos' own text format (what frictionContact_printInFile writes)
 with W in sparse-block (SBM, 3x3 blocks) storage, which benchmarks/fclib_nlgs.py writes from the
@@ -59,7 +63,10 @@ import siconos.numerics as sn
 from timing import repeated_times
 
 
-def solve(path, tolerance, max_sweeps, repeats):
+SOLVERS = {"NSGS": "SICONOS_FRICTION_3D_NSGS", "NSN_AC": "SICONOS_FRICTION_3D_NSN_AC"}
+
+
+def solve(path, tolerance, max_sweeps, repeats, solver="NSGS"):
     problem = sn.frictionContact_new_from_filename(path)
     if problem is None:
         raise RuntimeError(f"Siconos could not read {path}")
@@ -67,7 +74,7 @@ def solve(path, tolerance, max_sweeps, repeats):
     last = {}
 
     def run():
-        options = sn.SolverOptions(sn.SICONOS_FRICTION_3D_NSGS)
+        options = sn.SolverOptions(getattr(sn, SOLVERS[solver]))
         options.dparam[sn.SICONOS_DPARAM_TOL] = tolerance
         options.iparam[sn.SICONOS_IPARAM_MAX_ITER] = max_sweeps
         r = np.zeros(n)
@@ -94,10 +101,14 @@ def solve(path, tolerance, max_sweeps, repeats):
 
 
 def main(argv):
-    if len(argv) < 5:
+    solver = "NSGS"
+    if len(argv) > 2 and argv[1] == "--solver":
+        solver = argv[2]
+        argv = argv[:1] + argv[3:]
+    if len(argv) < 5 or solver not in SOLVERS:
         sys.exit(__doc__)
     tolerance, max_sweeps, repeats = float(argv[1]), int(argv[2]), int(argv[3])
-    results = [solve(path, tolerance, max_sweeps, repeats) for path in argv[4:]]
+    results = [solve(path, tolerance, max_sweeps, repeats, solver) for path in argv[4:]]
     version = getattr(sn, "__version__", None)
     json.dump({"siconos_version": version, "results": results}, sys.stdout)
 

@@ -279,6 +279,7 @@ SolveInfo solve_hybrid(const PreparedProblem& P, std::vector<double>& r, double 
                        const NewtonSettings& settings) {
   const auto t0 = Clock::now();
   check_initial_guess(P.data, r);
+  if (double(P.data.values.size()) > settings.max_nonzeros) return solve_nlgs(P, r, tolerance, max_iterations);
   const std::vector<double> r0 = r;
   SolveInfo info;
   info.error = frictional_error(P.data, r);
@@ -290,9 +291,11 @@ SolveInfo solve_hybrid(const PreparedProblem& P, std::vector<double>& r, double 
   while (!(info.error <= tolerance)) {
     const int budget = max_iterations - info.iterations - info.newton_iterations;
     if (budget <= 0) break;
-    // A chunk of NLGS sweeps, and its rate of progress.
+    // A chunk of NLGS sweeps (growing with the sweeps done, so that the chunks' restarts cost a
+    // bounded fraction), and its rate of progress.
     const double before = info.error;
-    const SolveInfo s = solve_nlgs(P, r, tolerance, std::min(settings.sweeps_per_check, budget));
+    const int chunk = std::max(settings.sweeps_per_check, info.iterations / 4);
+    const SolveInfo s = solve_nlgs(P, r, tolerance, std::min(chunk, budget));
     info.iterations += s.iterations;
     info.error = s.error;
     if (info.error <= tolerance || s.iterations == 0) break;

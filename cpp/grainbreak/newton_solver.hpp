@@ -9,12 +9,16 @@ namespace grainbreak {
 
 // Settings of the Newton iteration and of the hybrid's switch, with their defaults.
 struct NewtonSettings {
-  int sweeps_per_check = 10;   // NLGS sweeps between two looks at their rate of progress
+  int sweeps_per_check = 10;   // NLGS sweeps between two looks at their rate of progress (at least; 1/4 of the sweeps done)
   // Switch to Newton when the sweeps NLGS still needs at its last rate would take longer than
   // newton_iterations_expected Newton iterations. Until one is measured, a Newton iteration is
   // estimated at newton_cost_sweeps x (nnz(W) / contacts) sweeps.
   double newton_iterations_expected = 15;
   double newton_cost_sweeps = 3;
+  // No switch on problems whose W has more nonzeros: the sparse LU's fill makes Newton iterations
+  // far dearer than the estimate there (5 s each on an aqueduct step, W with 2.8e6 nonzeros,
+  // against 2 ms per sweep), so the hybrid is plain NLGS on them.
+  double max_nonzeros = 1e6;
   int newton_per_try = 40;     // Newton iterations before going back to NLGS sweeps
   int stall_iterations = 10;   // a try ends when the error did not halve over this many iterations
   double armijo = 1e-4;        // sufficient decrease of the merit |phi|^2 / 2 along the step
