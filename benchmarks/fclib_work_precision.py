@@ -3,7 +3,7 @@ Newton (Alart-Curnier) on the fclib test problems and on dumped steps of LMGC90'
 
     .venv/bin/python benchmarks/fclib_work_precision.py [--tolerances 1e-2 1e-4 1e-6 1e-8]
         [--repeats 1] [--aqueduct-steps 20 60] [--aqueduct-tolerances 1e-2 1e-4 1e-6]
-        [--no-siconos] [--fclib DIR] [--out DIR]
+        [--no-siconos] [--fclib DIR] [--out DIR] [--replot]
 
 Every solver runs from r = 0 on every problem at every tolerance; for each run: iterations (our
 NLGS: sweeps; hybrid: sweeps + Newton iterations; Siconos NSGS: sweeps; Siconos NSN_AC: Newton
@@ -148,9 +148,12 @@ def figures(rows, solvers, tolerances, out: Path):
         fig, axes = plt.subplots(nrows, cols, figsize=(4 * cols, 3.2 * nrows), squeeze=False)
         for ax, prob in zip(axes.ravel(), problems):
             for s in solvers:
-                pts = sorted((r[x_key], r["error"]) for r in rows if r["problem"] == prob and r["solver"] == s)
+                # one point per requested tolerance, joined in the order of the tolerances
+                pts = [(r[x_key], r["error"]) for r in sorted(rows, key=lambda r: -r["tolerance"])
+                       if r["problem"] == prob and r["solver"] == s and math.isfinite(r["error"])]
                 if pts:
-                    ax.loglog([max(x, 1e-7) for x, _ in pts], [max(e, 1e-17) for _, e in pts], "o-", label=LABELS[s], ms=3)
+                    floor = 1e-7 if x_key == "seconds" else 0.5  # (0 iterations: r = 0 already met the tolerance)
+                    ax.loglog([max(x, floor) for x, _ in pts], [max(e, 1e-17) for _, e in pts], "o-", label=LABELS[s], ms=3)
             for tol in tolerances:
                 ax.axhline(tol, color="0.85", lw=0.5, zorder=0)
             ax.set_title(prob, fontsize=9)
@@ -195,9 +198,17 @@ def main(argv=None) -> int:
     ap.add_argument("--no-siconos", action="store_true")
     ap.add_argument("--fclib", type=Path, default=P.fclib)
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--replot", action="store_true", help="only redraw the figures from the CSV of an earlier run")
     args = ap.parse_args(argv)
     out = args.out or HERE / "results" / machine_name()
     out.mkdir(parents=True, exist_ok=True)
+    if args.replot:
+        with open(out / "fclib_work_precision.csv") as f:
+            rows = [{**r, **{k: float(r[k]) for k in ("tolerance", "seconds", "error")},
+                     "iterations": int(r["iterations"]), "reached": r["reached"] == "True"} for r in csv.DictReader(f)]
+        solvers = [s for s in SOLVERS if any(r["solver"] == s for r in rows)]
+        figures(rows, solvers, sorted({r["tolerance"] for r in rows}, reverse=True), out)
+        return 0
     with_siconos = not args.no_siconos and siconos_available()
     solvers = SOLVERS if with_siconos else SOLVERS[:2]
     if not with_siconos:
