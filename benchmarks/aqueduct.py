@@ -1,10 +1,17 @@
 """LMGC90's Aqueduc_PR (321 polyhedra on a plane) with LMGC90's settings, beside LMGC90's figures.
 
-    .venv/bin/python benchmarks/aqueduct.py [--steps 240] [--repeats 3]
+    .venv/bin/python benchmarks/aqueduct.py [--steps 2400] [--repeats 1] [--tolerance T] [--exact]
 
 Prints ms per step, contacts and sweeps per step, ns per contact-point update, the detection and
-solver shares, and the physics check (every block moved < 1 mm, no penetration > 1e-4 m, every
-step converged). Results are appended to benchmarks/results/<machine>/aqueduct.csv.
+solver shares, and how still the structure stays (issue 11): the largest block displacement and
+the deepest penetration (most negative contact gap of the step) at steps/6, steps/2, 2 steps/3
+and steps (400 / 1 200 / 1 600 / 2 400 for 2 400 steps), with their growth over the last third.
+``--exact`` also measures the deepest penetration at the end by an independent separating-axis
+computation in numpy on the bodies' vertices (face normals and edge-edge axes of the contacting
+pairs). Results are appended to benchmarks/results/<machine>/aqueduct.csv.
+
+Targets (issue 11, 2 400 steps at the scene's defaults): displacement <= 1e-8 m, grown by <= 1e-9 m
+over the last 800 steps; penetration <= 3.1e-6 m, grown by <= 1e-8 m; every step converged.
 """
 from __future__ import annotations
 
@@ -24,21 +31,70 @@ from grainbreak import scenes
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from machine import machine_name  # noqa: E402
 
-SCENE = Path(__file__).resolve().parents[1].parent / "shared" / "scenes" / "aqueduc_pr.npz"
-# LMGC90 on this machine, from ../shared/scenes/README.md (one run, 240 steps).
-LMGC90 = {"ms_per_step": 958.0, "contacts": 4148, "sweeps": 226.7, "ns_per_update": 827.0}
+ROOT = Path(__file__).resolve().parents[1]
+# The scene: the repository's test data copy if present, else the shared folder beside the checkout.
+SCENE = next((p for p in (ROOT / "tests" / "data" / "scenes" / "aqueduc_pr.npz",
+                          ROOT.parent / "shared" / "scenes" / "aqueduc_pr.npz",
+                          Path("/work/shared/scenes/aqueduc_pr.npz")) if p.exists()),
+             ROOT.parent / "shared" / "scenes" / "aqueduc_pr.npz")
+# LMGC90, from ../shared/scenes/README.md: the 2 400-step run on an Intel Xeon 2-vCPU machine.
+LMGC90 = {"ms_per_step": 423.0, "contacts": 4179, "sweeps": 203.0, "ns_per_update": 827.0}
+LMGC90_STILL = "LMGC90 (2 400 steps): displacement 2.5e-9 m, penetration 3.0e-6 m unchanged from t = 0"
 
 
-def run(path, steps, tolerance=None):
+def _edges(vertices, faces):
+    """Unit edge directions (#E by 3) of a convex body from its faces' vertex loops."""
+    pairs = {tuple(sorted((f[k], f[(k + 1) % len(f)]))) for f in faces for k in range(len(f))}
+    d = np.array([vertices[j] - vertices[i] for i, j in pairs])
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def _face_normals(vertices, faces):
+    n = []
+    for f in faces:
+        p = vertices[f]
+        v = np.cross(p[1] - p[0], p[2] - p[0])
+        n.append(v / np.linalg.norm(v))
+    return np.array(n)
+
+
+def exact_penetration(world, pairs):
+    """Deepest interpenetration (m, >= 0) over the given body pairs by the separating-axis theorem:
+    depth = min over the candidate axes (both bodies' face normals, cross products of their edges)
+    of the overlap of the two vertex projections; an axis with no overlap means depth 0."""
+    cache = {}
+
+    def geometry(i):
+        if i not in cache:
+            v = world.body_vertices(int(i))
+            f = world.body_faces(int(i))
+            cache[i] = (v, _face_normals(v, f), _edges(v, f))
+        return cache[i]
+
+    deepest = 0.0
+    for a, b in pairs:
+        va, na, ea = geometry(a)
+        vb, nb, eb = geometry(b)
+        cross = np.cross(ea[:, None, :], eb[None, :, :]).reshape(-1, 3)
+        norms = np.linalg.norm(cross, axis=1)
+        axes = np.vstack([na, nb, cross[norms > 1e-9] / norms[norms > 1e-9, None]])
+        pa, pb = va @ axes.T, vb @ axes.T
+        overlap = np.minimum(pa.max(0) - pb.min(0), pb.max(0) - pa.min(0))
+        deepest = max(deepest, max(0.0, float(overlap.min())))
+    return deepest
+
+
+def run(path, steps, tolerance=None, exact=False):
     overrides = {} if tolerance is None else {"tolerance": tolerance, "max_iterations": 100_000}
     world, info = scenes.load_npz(path, **overrides)
     blocks = np.nonzero(~info["fixed"])[0]
     x0 = world.positions[blocks].copy()
+    checkpoints = sorted({max(1, steps // 6), max(1, steps // 2), max(1, 2 * steps // 3), steps})
     per_step, detect, solve, contacts, sweeps, errors = [], [], [], [], [], []
-    unconverged, min_gap = 0, np.inf
+    unconverged, at = 0, {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", grainbreak.ConvergenceWarning)
-        for _ in range(steps):
+        for k in range(1, steps + 1):
             t0 = time.perf_counter()
             world.step()
             per_step.append(time.perf_counter() - t0)
@@ -49,31 +105,46 @@ def run(path, steps, tolerance=None):
             sweeps.append(s["iterations"])
             errors.append(s["error"])
             unconverged += not s["converged"]
-            gaps = world.contacts()["gap"]
-            if len(gaps):
-                min_gap = min(min_gap, float(gaps.min()))
-    moved = np.linalg.norm(world.positions[blocks] - x0, axis=1).max()
+            if k in checkpoints:
+                gaps = world.contacts()["gap"]
+                moved = float(np.linalg.norm(world.positions[blocks] - x0, axis=1).max())
+                at[k] = (moved, max(0.0, -float(gaps.min())) if len(gaps) else 0.0)
     updates = float(np.dot(contacts, np.maximum(sweeps, 1)))
-    return {
+    third = checkpoints[-2] if len(checkpoints) > 1 else steps
+    result = {
         "ms_per_step": 1e3 * np.mean(per_step), "detect_ms": 1e3 * np.mean(detect),
         "solve_ms": 1e3 * np.mean(solve), "contacts": float(np.mean(contacts)), "sweeps": float(np.mean(sweeps)),
         "ns_per_update": 1e9 * np.sum(solve) / updates, "max_error": float(np.max(errors)),
-        "unconverged": unconverged, "max_moved_m": float(moved), "max_penetration_m": float(max(0.0, -min_gap)),
+        "unconverged": unconverged,
+        "moved_m": at[steps][0], "moved_growth_m": at[steps][0] - at[third][0],
+        "penetration_m": at[steps][1], "penetration_growth_m": at[steps][1] - at[third][1],
     }
+    for k in checkpoints:
+        result[f"moved_{k}"] = at[k][0]
+        result[f"penetration_{k}"] = at[k][1]
+    if exact:
+        c = world.contacts()
+        pairs = sorted({(int(a), int(b)) for a, b, g in zip(c["body_a"], c["body_b"], c["gap"]) if g < 0})
+        result["exact_penetration_m"] = exact_penetration(world, pairs)
+    return result, checkpoints
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--steps", type=int, default=240)
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--steps", type=int, default=2400)
+    parser.add_argument("--repeats", type=int, default=1)
     parser.add_argument("--scene", default=str(SCENE))
     parser.add_argument("--tolerance", type=float, default=None,
-                        help="NLGS tolerance on the MODEL.md §6 error (default: the scene's, 1e-4)")
+                        help="the World's tolerance (default: the scene's, as scenes.load_npz reads it)")
+    parser.add_argument("--exact", action="store_true", help="also the exact (separating-axis) penetration at the end")
     args = parser.parse_args(argv)
-    runs = [run(args.scene, args.steps, args.tolerance) for _ in range(args.repeats)]
+    outcomes = [run(args.scene, args.steps, args.tolerance, args.exact) for _ in range(args.repeats)]
+    checkpoints = outcomes[0][1]
+    runs = [r for r, _ in outcomes]
     med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
-    tolerance = args.tolerance if args.tolerance is not None else 1e-4
-    print(f"aqueduct: {args.steps} steps, tolerance {tolerance:g}, median of {args.repeats} runs")
+    tolerance = "scene default" if args.tolerance is None else f"{args.tolerance:g}"
+    print(f"aqueduct: {args.steps} steps, tolerance {tolerance}, median of {args.repeats} runs "
+          "(shared machine: times are contended, sweeps are not)")
     print(f"{'':28} {'grainbreak':>12} {'LMGC90':>10} {'ratio':>8}")
     for key, label in [("ms_per_step", "ms per step"), ("contacts", "contacts per step"),
                        ("sweeps", "NLGS sweeps per step"), ("ns_per_update", "ns per contact update")]:
@@ -81,21 +152,29 @@ def main(argv=None):
         print(f"{label:28} {med[key]:12.2f} {LMGC90[key]:10.1f} {ratio:8.2f}")
     print(f"{'detection ms per step':28} {med['detect_ms']:12.2f}  ({100 * med['detect_ms'] / med['ms_per_step']:.0f}%)")
     print(f"{'solver ms per step':28} {med['solve_ms']:12.2f}  ({100 * med['solve_ms'] / med['ms_per_step']:.0f}%)")
-    print(f"physics: max block displacement {med['max_moved_m']:.3e} m (< 1e-3), max penetration "
-          f"{med['max_penetration_m']:.3e} m (< 1e-4), unconverged steps {med['unconverged']:.0f}, "
-          f"max step error {med['max_error']:.2e}")
-    stands = med["max_moved_m"] < 1e-3 and med["max_penetration_m"] < 1e-4 and med["unconverged"] == 0
-    print("the aqueduct stands" if stands else "PHYSICS CHECK FAILED")
-    out = Path(__file__).resolve().parent / "results" / machine_name() / "aqueduct.csv"
+    print("step  " + " ".join(f"{k:>9}" for k in checkpoints))
+    print("moved " + " ".join(f"{med[f'moved_{k}']:9.2e}" for k in checkpoints) + "  m, largest block displacement")
+    print("pen.  " + " ".join(f"{med[f'penetration_{k}']:9.2e}" for k in checkpoints) + "  m, deepest contact gap")
+    print(f"growth over the last third: displacement {med['moved_growth_m']:.2e} m, "
+          f"penetration {med['penetration_growth_m']:.2e} m")
+    if args.exact:
+        print(f"exact penetration at the end (separating axes, numpy): {med['exact_penetration_m']:.3e} m")
+    print(f"unconverged steps {med['unconverged']:.0f}, max step error {med['max_error']:.2e}")
+    print(LMGC90_STILL)
+    still = (med["moved_m"] <= 1e-8 and med["moved_growth_m"] <= 1e-9 and med["penetration_m"] <= 3.1e-6
+             and med["penetration_growth_m"] <= 1e-8 and med["unconverged"] == 0)
+    print("the aqueduct stands still (issue 11 targets met)" if still else "ISSUE 11 STILLNESS TARGETS NOT MET")
+    out = Path(__file__).resolve().parent / "results" / machine_name() / "aqueduct_stillness.csv"
     out.parent.mkdir(parents=True, exist_ok=True)
+    keys = [k for k in med if not k.startswith(("moved_", "penetration_")) or k.endswith("_m")]
     new = not out.exists()
     with out.open("a", newline="") as f:
         writer = csv.writer(f)
         if new:
-            writer.writerow(["date", "steps", "repeats", "tolerance", *med.keys()])
+            writer.writerow(["date", "steps", "repeats", "tolerance", *keys])
         writer.writerow([time.strftime("%Y-%m-%d %H:%M"), args.steps, args.repeats, tolerance,
-                         *(f"{v:.6g}" for v in med.values())])
-    return 0 if stands else 1
+                         *(f"{med[k]:.6g}" for k in keys)])
+    return 0 if still else 1
 
 
 if __name__ == "__main__":
