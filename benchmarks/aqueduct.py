@@ -84,8 +84,12 @@ def exact_penetration(world, pairs):
     return deepest
 
 
-def run(path, steps, tolerance=None, exact=False):
+def run(path, steps, tolerance=None, exact=False, criterion=None, max_iterations=None):
     overrides = {} if tolerance is None else {"tolerance": tolerance, "max_iterations": 100_000}
+    if criterion is not None:
+        overrides["criterion"] = criterion
+    if max_iterations is not None:
+        overrides["max_iterations"] = max_iterations
     world, info = scenes.load_npz(path, **overrides)
     blocks = np.nonzero(~info["fixed"])[0]
     x0 = world.positions[blocks].copy()
@@ -136,13 +140,19 @@ def main(argv=None):
     parser.add_argument("--scene", default=str(SCENE))
     parser.add_argument("--tolerance", type=float, default=None,
                         help="the World's tolerance (default: the scene's, as scenes.load_npz reads it)")
+    parser.add_argument("--criterion", choices=["velocity", "siconos"], default=None,
+                        help="the World's stopping criterion (default: the World's, 'velocity')")
+    parser.add_argument("--max-iterations", type=int, default=None,
+                        help="sweep limit (default: the scene's, or 100 000 with --tolerance)")
     parser.add_argument("--exact", action="store_true", help="also the exact (separating-axis) penetration at the end")
     args = parser.parse_args(argv)
-    outcomes = [run(args.scene, args.steps, args.tolerance, args.exact) for _ in range(args.repeats)]
+    outcomes = [run(args.scene, args.steps, args.tolerance, args.exact, args.criterion,
+                    args.max_iterations) for _ in range(args.repeats)]
     checkpoints = outcomes[0][1]
     runs = [r for r, _ in outcomes]
     med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
     tolerance = "scene default" if args.tolerance is None else f"{args.tolerance:g}"
+    tolerance += f", criterion {args.criterion or 'default'}"
     print(f"aqueduct: {args.steps} steps, tolerance {tolerance}, median of {args.repeats} runs "
           "(shared machine: times are contended, sweeps are not)")
     print(f"{'':28} {'grainbreak':>12} {'LMGC90':>10} {'ratio':>8}")

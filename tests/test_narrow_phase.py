@@ -445,3 +445,26 @@ def test_fuzz_against_cgal():
         assert pm.shape == ps.shape and np.allclose(pm, ps, atol=tol) and np.allclose(gm, gs, atol=tol), where
     print(counts)
     assert min(counts["beyond_alert"], counts["separated"], counts["overlapping"]) >= 30, counts
+
+
+def test_flush_faces_tilted_by_round_off_keep_their_face_manifold():
+    """Two stacked blocks whose faces are flush to round-off (tilts of 1e-10 rad, overlaps of
+    1e-11 m, as in LMGC90's aqueduct): the manifold is the 4-corner face contact every time, not a
+    one-point edge contact that an edge axis tilted by round-off would give (issue 11: such flips
+    from step to step dropped loaded points and made the aqueduct creep; the old rule gave 50 of
+    these 300 one point)."""
+    rng = np.random.default_rng(1)
+    box = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.3, 0.3) for z in (-0.25, 0.25)])
+
+    def tiny_rotation():
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        angle = rng.uniform(0, 1e-10)
+        return np.array([np.cos(angle / 2), *(np.sin(angle / 2) * axis)])
+
+    for _ in range(300):
+        position_b = np.array([rng.uniform(-0.2, 0.2), rng.uniform(-0.1, 0.1), 0.5 + rng.uniform(-2e-11, 0)])
+        m = _core.collide(box, np.zeros(3), tiny_rotation(), box, position_b, tiny_rotation(), 0.01)
+        assert m is not None and len(m["gaps"]) == 4
+        assert abs(m["normal"][2]) > 1 - 1e-9
+        assert np.all(np.abs(m["gaps"]) < 1e-9)

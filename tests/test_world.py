@@ -193,3 +193,51 @@ class TestBadInput:
         with pytest.warns(grainbreak.ConvergenceWarning, match="did not converge"):
             w.step(1)
         assert not w.solver_stats["converged"]
+
+
+class TestVelocityCriterion:
+    """The opt-in velocity criterion (MODEL.md §6): every point's velocity residual <= tolerance x V."""
+
+    def test_box_at_rest_keeps_its_velocity_below_tolerance_times_g_dt(self):
+        # A box on a plane at rest: the exact end-of-step velocity is 0, so the box's speed is the
+        # solver's velocity error, bounded by tolerance x |g| dt (V's default with gravity).
+        dt, tol = 1e-3, 1e-6
+        w = grainbreak.World(dt, tolerance=tol, criterion="velocity", max_iterations=10_000)
+        w.add_box((0, 0, -0.5), (2, 2, 0.5), fixed=True)
+        w.add_box((0, 0, 0.1), (0.1, 0.1, 0.1), density=1000.0)
+        for _ in range(20):
+            w.step()
+            s = w.solver_stats
+            assert s["converged"] and s["error"] <= tol
+            assert s["velocity_scale"] == pytest.approx(9.81 * dt)
+            speed = np.linalg.norm(w.velocities[1]) + 0.1 * np.linalg.norm(w.angular_velocities[1])
+            assert speed <= 4 * tol * 9.81 * dt  # 4 points, each within tol V
+
+    def test_reference_speed_and_names(self):
+        w = grainbreak.World(1e-3, criterion="velocity", reference_speed=2.0)
+        w.add_box((0, 0, -0.5), (2, 2, 0.5), fixed=True)
+        w.add_box((0, 0, 0.1), (0.1, 0.1, 0.1), density=1000.0)
+        w.step()
+        assert w.solver_stats["velocity_scale"] == 2.0
+        with pytest.raises(ValueError, match="criterion"):
+            grainbreak.World(1e-3, criterion="quad")
+        with pytest.raises(ValueError, match="reference_speed"):
+            grainbreak.World(1e-3, reference_speed=-1.0)
+
+
+def test_set_solver_takes_either_setting_alone():
+    w = grainbreak.World(1e-3, tolerance=1e-4, max_iterations=50)
+    w.add_box((0, 0, -0.5), (2, 2, 0.5), fixed=True)
+    w.add_box((0, 0, 0.1), (0.1, 0.1, 0.1), density=1000.0)
+    w.set_solver(max_iterations=1)
+    with pytest.warns(grainbreak.ConvergenceWarning, match="tolerance 0.0001"):
+        w.step()
+    assert w.solver_stats["iterations"] == 1  # the limit changed ...
+    w.set_solver(tolerance=1e-300)
+    with pytest.warns(grainbreak.ConvergenceWarning, match="tolerance 1e-300"):
+        w.step()  # ... and stayed when only the tolerance was given
+    assert w.solver_stats["iterations"] == 1
+    with pytest.raises(ValueError, match="max_iterations"):
+        w.set_solver(max_iterations=0)
+    with pytest.raises(ValueError, match="tolerance"):
+        w.set_solver(tolerance=-1.0)

@@ -18,6 +18,12 @@ namespace {
 using RowMatrixX4d = Eigen::Matrix<double, Eigen::Dynamic, 4, Eigen::RowMajor>;
 
 // A 3-sequence whose entries may be None (free component); sets mask and values.
+StopCriterion parse_criterion(const std::string& name) {
+  if (name == "velocity") return StopCriterion::velocity;
+  if (name == "siconos") return StopCriterion::siconos;
+  throw InputError("criterion must be 'velocity' or 'siconos', got '" + name + "'");
+}
+
 void parse_components(const py::object& obj, const char* name, int offset, std::array<bool, 6>& mask, Vec6& value) {
   if (obj.is_none()) return;
   const py::sequence seq = obj.cast<py::sequence>();
@@ -62,7 +68,7 @@ void bind_world(py::module_& m) {
 
   py::class_<World>(m, "World", "Bodies, contacts and the Moreau-Jean time step (MODEL.md §2-§6).")
       .def(py::init([](double dt, const Vec3& gravity, double theta, double friction, py::object alert,
-                       double tolerance, int max_iterations) {
+                       double tolerance, int max_iterations, const std::string& criterion, py::object reference_speed) {
              WorldSettings s;
              s.dt = dt;
              s.gravity = gravity;
@@ -72,13 +78,20 @@ void bind_world(py::module_& m) {
              if (!alert.is_none() && !(s.alert >= 0)) throw InputError("World: alert must be >= 0");
              s.solver.tolerance = tolerance;
              s.solver.max_iterations = max_iterations;
+             s.solver.criterion = parse_criterion(criterion);
+             s.reference_speed = reference_speed.is_none() ? 0.0 : reference_speed.cast<double>();
+             if (!reference_speed.is_none() && !(s.reference_speed > 0))
+               throw InputError("World: reference_speed must be > 0 (or None)");
              return World(s);
            }),
            py::arg("dt"), py::arg("gravity") = Vec3(0, 0, -9.81), py::arg("theta") = 0.5, py::arg("friction") = 0.3,
            py::arg("alert") = py::none(), py::arg("tolerance") = 1e-4, py::arg("max_iterations") = 1000,
+           py::arg("criterion") = "siconos", py::arg("reference_speed") = py::none(),
            "dt: step (s); gravity (m/s^2); theta in [1/2, 1]; friction: default Coulomb coefficient; "
-           "alert: detection distance (m), default 5% of the median body radius; tolerance and "
-           "max_iterations of the NLGS solver (MODEL.md §6 error, sweeps).")
+           "alert: detection distance (m), default 5% of the median body radius; tolerance, "
+           "max_iterations (sweeps) and criterion of the NLGS solver (MODEL.md §6): 'siconos' (the "
+           "default: Siconos' normalised error) or 'velocity' (every point's velocity residual <= "
+           "tolerance x V, V = reference_speed, default |g| dt, or without gravity the largest body speed).")
       .def(
           "add_polyhedron",
           [](World& w, const Eigen::Ref<const RowMatrixX3d>& vertices, double density, const Vec3& velocity,
@@ -121,7 +134,16 @@ void bind_world(py::module_& m) {
           "apply_force", [](World& w, int body, const Vec3& force, const Vec3& torque) { w.apply_force(body, force, torque); },
           py::arg("body"), py::arg("force"), py::arg("torque") = Vec3::Zero(),
           "External force (N) at the centre of mass and torque (N m), world frame, kept until changed.")
-      .def("set_solver", &World::set_solver, py::arg("tolerance"), py::arg("max_iterations"))
+      .def(
+          "set_solver",
+          [](World& w, std::optional<double> tolerance, std::optional<int> max_iterations, py::object criterion) {
+            std::optional<StopCriterion> c;
+            if (!criterion.is_none()) c = parse_criterion(criterion.cast<std::string>());
+            w.set_solver(tolerance, max_iterations, c);
+          },
+          py::arg("tolerance") = py::none(), py::arg("max_iterations") = py::none(), py::arg("criterion") = py::none(),
+          "Replaces the given solver settings (tolerance, max_iterations, criterion 'velocity' or "
+          "'siconos'); the others stay.")
       .def("set_pair_friction", &World::set_pair_friction, py::arg("material_a"), py::arg("material_b"), py::arg("mu"),
            "Coulomb coefficient between two materials (as LMGC90's contact-behaviour tables).")
       .def(
@@ -194,6 +216,9 @@ void bind_world(py::module_& m) {
                                d["iterations"] = s.iterations;
                                d["error"] = s.error;
                                d["converged"] = s.converged;
+                               d["velocity_scale"] = s.velocity_scale;
+                               d["warm_started"] = s.warm_started;
+                               d["worst_contact"] = s.worst_contact;
                                d["contacts"] = s.contacts;
                                d["bond_points"] = s.bond_points;
                                d["broken_points"] = s.broken_points;

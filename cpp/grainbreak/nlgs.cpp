@@ -57,6 +57,46 @@ double nlgs_error(const std::vector<ContactRow>& rows, const std::vector<Vec6>& 
   return scale > 0 ? std::sqrt(sum) / scale : 0.0;
 }
 
+double velocity_error(const std::vector<ContactRow>& rows, const std::vector<Vec6>& v, double velocity_scale,
+                      double tolerance, double* scale_out, int* worst_out) {
+  // Squared ratios |e~|^2 / V^2, the largest kept: no square root or division per point but one.
+  const double V2 = velocity_scale * velocity_scale;
+  const double floor2 = (128 * DBL_EPSILON / tolerance) * (128 * DBL_EPSILON / tolerance);
+  double worst = 0, worst_V2 = V2;
+  int worst_row = -1;
+  for (std::size_t k = 0; k < rows.size(); ++k) {
+    const ContactRow& row = rows[k];
+    // As nlgs_error: u and the squares of the point speeds it is a difference of.
+    Vec3 u = row.bias;
+    double point_speed2 = row.bias.squaredNorm() + row.shift * row.shift * row.local.W.col(0).squaredNorm();
+    if (row.a_moves) {
+      const Vec3 ua = velocity_from_a(row, v[row.a]);
+      u += ua;
+      point_speed2 += ua.squaredNorm();
+    }
+    if (row.b_moves) {
+      const Vec3 ub = velocity_from_b(row, v[row.b]);
+      u += ub;
+      point_speed2 += ub.squaredNorm();
+    }
+    // The natural map with rho = 1/W_nn, times W_nn: a velocity (P_K is positively homogeneous).
+    Vec3 shifted = row.r;
+    shifted[0] += row.shift;
+    const double e2 = local_error_squared(row.local.W(0, 0) * shifted, u, row.mu);
+    // Round-off floor: 64 epsilon of the point's carried speeds (their sum is at most twice the
+    // root of their squares), over the tolerance.
+    const double row_V2 = std::max(V2, floor2 * point_speed2);
+    if (e2 > worst * row_V2) {
+      worst = row_V2 > 0 ? e2 / row_V2 : INFINITY;
+      worst_V2 = row_V2;
+      worst_row = int(k);
+    }
+  }
+  if (scale_out) *scale_out = std::sqrt(worst_V2);
+  if (worst_out) *worst_out = worst_row;
+  return std::sqrt(worst);
+}
+
 // How many rows ahead the sweep prefetches (a row is ~9 cache lines).
 constexpr std::size_t prefetch_ahead = 2;
 
@@ -100,7 +140,9 @@ NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const
     }
     ++result.iterations;
     if (result.iterations < next_check && result.iterations < settings.max_iterations) continue;
-    result.error = nlgs_error(rows, v, settings.tolerance, &result.scale);
+    result.error = settings.criterion == StopCriterion::velocity
+                       ? velocity_error(rows, v, settings.velocity_scale, settings.tolerance, &result.scale, &result.worst_row)
+                       : nlgs_error(rows, v, settings.tolerance, &result.scale);
     if (!std::isfinite(result.error)) break;
     int ahead = 1;
     if (result.error < last_error && last_check > 0) {

@@ -69,16 +69,31 @@ inline Vec3 world_impulse(const ContactRow& row, const Vec3& r) { return row.bas
 // The point's Delassus block W = J M^-1 J^T.
 Mat3 delassus_block(const ContactRow& row, const std::vector<InverseMass>& inv);
 
+// What a solve stops on (MODEL.md §6).
+enum class StopCriterion : int8_t {
+  // Every point's natural-map residual in velocity units, |W_nn r~ - P_K(W_nn r~ - u~)| (zero
+  // exactly when the point obeys its law), at most tolerance x velocity_scale: a bound on each
+  // point's velocity error. Opt-in (docs/design.md: its cost on the aqueduct).
+  velocity,
+  // Siconos' fc3d_compute_error: sqrt(sum |e|^2) / max(|q|, |r|, |u|). The default.
+  siconos,
+};
+
 // Solver settings with their defaults.
 struct NlgsSettings {
-  double tolerance = 1e-4;   // on the MODEL.md §6 error
+  double tolerance = 1e-4;   // on the error of `criterion`
   int max_iterations = 1000;  // sweeps
+  StopCriterion criterion = StopCriterion::siconos;
+  double velocity_scale = 0;  // V, m/s, of the velocity criterion (a World sets it each step)
 };
 
 struct NlgsResult {
   int iterations = 0;
   double error = 0;
-  double scale = 0;  // the error's normalisation max(|q|, |r|, |u|) at exit
+  // The error's normalisation at exit: the velocity scale V (m/s, velocity criterion, raised to
+  // the round-off floor where that is larger) or max(|q|, |r|, |u|) (Siconos').
+  double scale = 0;
+  int worst_row = -1;  // velocity criterion: the row with the largest error at exit
   bool converged = true;
 };
 
@@ -88,10 +103,16 @@ struct NlgsResult {
 NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& velocities,
                       const std::vector<InverseMass>& inverse_masses, const NlgsSettings& settings);
 
-// MODEL.md §6 error of the current impulses and velocities (shifted variables on bond points);
-// `scale` receives the normalisation max(|q|, |r|, |u|), floored at the round-off of the carried
-// velocities over the tolerance.
+// Siconos' error (MODEL.md §6) of the current impulses and velocities (shifted variables on bond
+// points); `scale` receives the normalisation max(|q|, |r|, |u|), floored at the round-off of the
+// carried velocities over the tolerance.
 double nlgs_error(const std::vector<ContactRow>& rows, const std::vector<Vec6>& velocities, double tolerance,
                   double* scale = nullptr);
+
+// The velocity criterion's error (MODEL.md §6): max over points of |W_nn r~ - P_K(W_nn r~ - u~)| / V,
+// with V = velocity_scale raised, point by point, to the round-off of the velocities that point
+// carries over the tolerance. `scale` receives the largest such V.
+double velocity_error(const std::vector<ContactRow>& rows, const std::vector<Vec6>& velocities,
+                      double velocity_scale, double tolerance, double* scale = nullptr, int* worst = nullptr);
 
 }  // namespace grainbreak

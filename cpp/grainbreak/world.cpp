@@ -48,7 +48,8 @@ World::World(const WorldSettings& s) : settings_(s) {
   if (!(s.friction >= 0) || !std::isfinite(s.friction)) throw InputError("World: friction must be finite and >= 0, got " + std::to_string(s.friction));
   require_finite(s.gravity, "World: gravity");
   if (!std::isfinite(s.alert)) throw InputError("World: alert must be finite");
-  set_solver(s.solver.tolerance, s.solver.max_iterations);
+  if (!std::isfinite(s.reference_speed)) throw InputError("World: reference_speed must be finite");
+  set_solver(s.solver.tolerance, s.solver.max_iterations, s.solver.criterion);
   material_index("default");
 }
 
@@ -123,11 +124,27 @@ void World::apply_force(int body, const Vec3& force, const Vec3& torque) {
   drives_[body].torque = torque;
 }
 
-void World::set_solver(double tolerance, int max_iterations) {
-  if (!(tolerance > 0) || !std::isfinite(tolerance)) throw InputError("set_solver: tolerance must be finite and > 0");
-  if (max_iterations < 1) throw InputError("set_solver: max_iterations must be >= 1");
-  settings_.solver.tolerance = tolerance;
-  settings_.solver.max_iterations = max_iterations;
+void World::set_solver(std::optional<double> tolerance, std::optional<int> max_iterations,
+                       std::optional<StopCriterion> criterion) {
+  if (tolerance && (!(*tolerance > 0) || !std::isfinite(*tolerance)))
+    throw InputError("set_solver: tolerance must be finite and > 0, got " + std::to_string(*tolerance));
+  if (max_iterations && *max_iterations < 1)
+    throw InputError("set_solver: max_iterations must be >= 1, got " + std::to_string(*max_iterations));
+  if (tolerance) settings_.solver.tolerance = *tolerance;
+  if (max_iterations) settings_.solver.max_iterations = *max_iterations;
+  if (criterion) settings_.solver.criterion = *criterion;
+}
+
+double World::velocity_scale() const {
+  if (settings_.reference_speed > 0) return settings_.reference_speed;
+  const double g = settings_.gravity.norm();
+  if (g > 0) return g * settings_.dt;
+  // No gravity: the largest free speed of a body point (velocities_ holds the free velocities).
+  double V = 0;
+  for (int i = 0; i < num_bodies(); ++i)
+    if (!models_[i].fixed)
+      V = std::max(V, velocities_[i].head<3>().norm() + velocities_[i].tail<3>().norm() * models_[i].shape.bounding_radius);
+  return V;
 }
 
 double World::alert() const {
@@ -235,6 +252,8 @@ void World::assemble(const std::vector<Pose>& poses, const std::vector<InverseMa
   rows_.clear();
   records_.clear();
   warm_next_.clear();
+  warm_used_.assign(warm_.size(), 0);
+  stats_.warm_started = 0;
   assemble_bonds(poses, inv);
   // Points that two subgrains of one fragment share with the same other fragment (a grain's
   // corner resting on a plate is a vertex of several of its tetrahedra) are one contact: keep the
@@ -257,6 +276,12 @@ void World::assemble(const std::vector<Pose>& poses, const std::vector<InverseMa
     tangent_basis(m.normal, t1, t2);
     C << m.normal, t1, t2;
     const uint64_t key = pair_key(a, b);
+    // The last step's entries of this pair, and which of them a point of this step takes.
+    const auto first = std::lower_bound(warm_.begin(), warm_.end(), key,
+                                        [](const WarmEntry& e, uint64_t k) { return e.pair < k; });
+    auto last = first;
+    while (last != warm_.end() && last->pair == key) ++last;
+    const size_t rows_before = rows_.size();
     for (int p = 0; p < m.count; ++p) {
       const ManifoldPoint& mp = m.points[p];
       if (shared) {
@@ -275,14 +300,35 @@ void World::assemble(const std::vector<Pose>& poses, const std::vector<InverseMa
       row.local = make_local_problem(row.local.W, row.mu);
       if (shared) shared->push_back(int(records_.size()));
       // Warm start by feature identity from the last step's world impulse.
-      const auto it = std::lower_bound(warm_.begin(), warm_.end(), std::make_pair(key, mp.feature_id),
-                                       [](const WarmEntry& e, const std::pair<uint64_t, uint64_t>& kf) {
-                                         return e.pair < kf.first || (e.pair == kf.first && e.feature < kf.second);
-                                       });
-      if (it != warm_.end() && it->pair == key && it->feature == mp.feature_id) row.r = C.transpose() * it->impulse;
+      const auto it = std::lower_bound(first, last, mp.feature_id,
+                                       [](const WarmEntry& e, uint64_t f) { return e.feature < f; });
+      bool found = it != last && it->feature == mp.feature_id && !warm_used_[it - warm_.begin()];
+      if (found) {
+        row.r = C.transpose() * it->impulse;
+        warm_used_[it - warm_.begin()] = 1;
+        ++stats_.warm_started;
+      }
       rows_.push_back(row);
       records_.push_back(ContactRecord{a, b, mp.point, m.normal, t1, t2, mp.gap, Vec3::Zero(), ContactStatus::open});
-      warm_next_.push_back(WarmEntry{key, mp.feature_id, Vec3::Zero()});
+      warm_next_.push_back(WarmEntry{key, mp.feature_id, Vec3::Zero(), mp.point, found});
+    }
+    // A point whose features changed (the clipped polygon's reduction to 4 points or its
+    // feature codes can change while the bodies barely move) takes the impulse of the nearest
+    // point of the pair that no point took by identity: a pair that persists keeps its load
+    // instead of restarting a loaded point from zero (issue 11: the aqueduct's creep).
+    for (size_t k = rows_before; k < rows_.size(); ++k) {
+      WarmEntry& entry = warm_next_[k];
+      if (entry.matched) continue;
+      auto nearest = last;
+      double best = INFINITY;
+      for (auto e = first; e != last; ++e) {
+        const double d = (e->point - entry.point).squaredNorm();
+        if (!warm_used_[e - warm_.begin()] && d < best) best = d, nearest = e;
+      }
+      if (nearest == last) continue;
+      rows_[k].r = rows_[k].basis * nearest->impulse;
+      warm_used_[nearest - warm_.begin()] = 1;
+      ++stats_.warm_started;
     }
   }
 }
@@ -389,7 +435,11 @@ const StepStats& World::step() {
 
   // NLGS.
   const auto t_solve = Clock::now();
-  const NlgsResult res = solve_nlgs(rows_, velocities_, inv, settings_.solver);
+  NlgsSettings solver = settings_.solver;
+  solver.velocity_scale = velocity_scale();
+  const NlgsResult res = solve_nlgs(rows_, velocities_, inv, solver);
+  stats_.velocity_scale = solver.velocity_scale;
+  stats_.worst_contact = res.worst_row >= int(bond_rows_.size()) ? res.worst_row - int(bond_rows_.size()) : -1;
   stats_.solver_seconds = seconds_since(t_solve);
   stats_.iterations = res.iterations;
   stats_.error = res.error;
@@ -407,8 +457,8 @@ const StepStats& World::step() {
   stats_.bond_points = int(nb);
   stats_.broken_points = 0;
   // What counts as motion at a bond point: ten times the solver's velocity resolution. The error
-  // bounds sqrt(sum |e|^2) by tolerance x scale (scale = max(|q|, |r|, |u|)), so a point that holds
-  // may keep a residual velocity up to tolerance x scale. NLGS saturates points one after another
+  // bounds each point's velocity residual by tolerance x scale (MODEL.md §6; Siconos' criterion:
+  // sqrt(sum |e|^2), scale = max(|q|, |r|, |u|)), so a point that holds may keep that much. NLGS saturates points one after another
   // and leaves self-equilibrated impulses in hyperstatic bonds: a point may sit at its limit while
   // the bodies are held there. Only actual separation or slip breaks it.
   const double eta = 10.0 * settings_.solver.tolerance * res.scale;

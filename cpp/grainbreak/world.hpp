@@ -1,6 +1,7 @@
 // The World: bodies, contact detection and the Moreau-Jean time step (MODEL.md §2-§4, §6).
 #pragma once
 #include <map>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -19,7 +20,10 @@ struct WorldSettings {
   double theta = 0.5;                    // Moreau-Jean theta in [1/2, 1]
   double friction = 0.3;                 // Coulomb coefficient of pairs without a table entry
   double alert = -1;                     // alert distance, m; < 0: 5% of the median body radius
-  NlgsSettings solver;
+  // Velocity scale V of the solver's velocity criterion (MODEL.md §6), m/s; <= 0: |g| h, or
+  // without gravity the largest free speed of a body in the step (|v| + |w| x bounding radius).
+  double reference_speed = 0;
+  NlgsSettings solver;                   // solver.velocity_scale is set by each step
 };
 
 // One contact point of the last step, for output.
@@ -35,6 +39,10 @@ struct StepStats {
   int iterations = 0;
   double error = 0;
   bool converged = true;
+  double velocity_scale = 0;    // V of the step's velocity criterion, m/s (MODEL.md §6)
+  int warm_started = 0;         // contact points that found last step's impulse
+  int worst_contact = -1;       // velocity criterion: index in contacts() of the point with the
+                                // largest error at exit (-1: none, or a bond point)
   int contacts = 0;             // contact points in the step's problem (bond points included)
   int bond_points = 0;          // of which bond points (intact or broken, of active bonds)
   int broken_points = 0;        // bond points that broke in this step
@@ -55,7 +63,9 @@ class World {
 
   void impose_velocity(int body, const std::array<bool, 6>& imposed, const Vec6& value);
   void apply_force(int body, const Vec3& force, const Vec3& torque);
-  void set_solver(double tolerance, int max_iterations);
+  // Each setting given replaces the current one; the others stay.
+  void set_solver(std::optional<double> tolerance = std::nullopt, std::optional<int> max_iterations = std::nullopt,
+                  std::optional<StopCriterion> criterion = std::nullopt);
 
   // Bonds: bodies must share a face (found geometrically); c_t < 0 means c_t = c_n. Returns the bond index.
   int add_bond(int body_a, int body_b, double cohesion_n, double cohesion_t);
@@ -85,6 +95,7 @@ class World {
  private:
   int check(int i) const;
   bool immovable(int i) const { return models_[i].fixed || drives_[i].all_imposed(); }
+  double velocity_scale() const;
   void detect(const std::vector<Pose>& poses, double alert);
   void assemble(const std::vector<Pose>& poses, const std::vector<InverseMass>& inv);
   void assemble_bonds(const std::vector<Pose>& poses, const std::vector<InverseMass>& inv);
@@ -113,13 +124,17 @@ class World {
   std::vector<ContactRecord> records_;
   std::vector<Vec3> reactions_;
 
-  // Warm start: world impulses of the last step's points, sorted by (a, b, feature id).
+  // Warm start: world impulses of the last step's points, sorted by (a, b, feature id), with
+  // their positions (points whose features changed take the nearest one's impulse).
   struct WarmEntry {
     uint64_t pair;
     uint64_t feature;
     Vec3 impulse;
+    Vec3 point;
+    bool matched;  // (while assembling) found its predecessor by feature id
   };
   std::vector<WarmEntry> warm_, warm_next_;
+  std::vector<char> warm_used_;  // per entry of warm_: taken by a point of this step
 
   mutable double default_alert_ = -1;  // the default alert, computed once per set of bodies
   StepStats stats_;

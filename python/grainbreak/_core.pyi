@@ -26,7 +26,7 @@ class World:
     """
     Bodies, contacts and the Moreau-Jean time step (MODEL.md §2-§6).
     """
-    def __init__(self, dt: typing.SupportsFloat | typing.SupportsIndex, gravity: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"] = ..., theta: typing.SupportsFloat | typing.SupportsIndex = 0.5, friction: typing.SupportsFloat | typing.SupportsIndex = 0.3, alert: typing.Any = None, tolerance: typing.SupportsFloat | typing.SupportsIndex = 0.0001, max_iterations: typing.SupportsInt | typing.SupportsIndex = 1000) -> None:
+    def __init__(self, dt: typing.SupportsFloat | typing.SupportsIndex, gravity: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"] = ..., theta: typing.SupportsFloat | typing.SupportsIndex = 0.5, friction: typing.SupportsFloat | typing.SupportsIndex = 0.3, alert: typing.Any = None, tolerance: typing.SupportsFloat | typing.SupportsIndex = 0.0001, max_iterations: typing.SupportsInt | typing.SupportsIndex = 1000, criterion: str = 'siconos', reference_speed: typing.Any = None) -> None:
         """
         dt: step (s); gravity (m/s^2); theta in [1/2, 1]; friction: default Coulomb coefficient; alert: detection distance (m), default 5% of the median body radius; tolerance and max_iterations of the NLGS solver (MODEL.md §6 error, sweeps).
         """
@@ -90,7 +90,7 @@ class World:
         """
         Coulomb coefficient between two materials (as LMGC90's contact-behaviour tables).
         """
-    def set_solver(self, tolerance: typing.SupportsFloat | typing.SupportsIndex, max_iterations: typing.SupportsInt | typing.SupportsIndex) -> None:
+    def set_solver(self, tolerance: typing.SupportsFloat | typing.SupportsIndex | None = None, max_iterations: typing.SupportsInt | typing.SupportsIndex | None = None, criterion: typing.Any = None) -> None:
         ...
     def step(self, n: typing.SupportsInt | typing.SupportsIndex = 1) -> None:
         """
