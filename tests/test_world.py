@@ -241,3 +241,23 @@ def test_set_solver_takes_either_setting_alone():
         w.set_solver(max_iterations=0)
     with pytest.raises(ValueError, match="tolerance"):
         w.set_solver(tolerance=-1.0)
+
+
+def test_pair_friction_for_a_material_no_body_has_is_an_error_at_step():
+    w = grainbreak.World(1e-3)
+    w.add_box((0, 0, -0.5), (2, 2, 0.5), fixed=True, material="plane")
+    w.add_box((0, 0, 0.1), (0.1, 0.1, 0.1), density=1000.0, material="block")
+    w.set_pair_friction("block", "plane", 0.5)
+    w.step()  # both materials have bodies
+    w.set_pair_friction("blok", "plane", 0.5)
+    with pytest.raises(ValueError, match=r"no body has material 'blok'.*'plane', 'block'"):
+        w.step()
+    w.add_box((1, 1, 0.1), (0.1, 0.1, 0.1), density=1000.0, material="blok")
+    w.step()  # a body of that material now exists
+
+
+def test_bodies_below_the_minimum_size_are_rejected_with_their_name():
+    w = grainbreak.World(1e-3)
+    w.add_box((0, 0, 0), (1e-9, 1e-9, 1e-9), density=1000.0)  # diagonal 3.5e-9 m: accepted
+    with pytest.raises(ValueError, match=r"body 1: size .*1\.73e-12 m is below .*1e-09 m"):
+        w.add_box((0, 0, 0), (5e-13, 5e-13, 5e-13), density=1000.0)

@@ -1,6 +1,8 @@
 // Body construction from vertices, and effective inverse masses under imposed velocities.
 #include "grainbreak/body.hpp"
 
+#include <cstdio>
+
 #include <Eigen/Eigenvalues>
 #include <cmath>
 
@@ -10,6 +12,17 @@ BodyModel make_body_model(const std::vector<Vec3>& world_vertices, double densit
                           const std::string& what, BodyState& state) {
   if (!std::isfinite(density) || density < 0 || (!fixed && density == 0))
     throw InputError(what + ": density must be finite and > 0, got " + std::to_string(density));
+  if (!world_vertices.empty()) {
+    Vec3 lo = world_vertices[0], hi = world_vertices[0];
+    for (const Vec3& v : world_vertices) lo = lo.cwiseMin(v), hi = hi.cwiseMax(v);
+    const double size = (hi - lo).norm();
+    if (size < kMinimumBodySize) {
+      char buf[160];
+      std::snprintf(buf, sizeof buf, ": size (bounding-box diagonal) %.3g m is below the smallest supported, %.3g m",
+                    size, kMinimumBodySize);
+      throw InputError(what + buf);
+    }
+  }
   const HullMesh hull = convex_hull(world_vertices, what);
   const MassProperties mp = mass_properties(hull);
 

@@ -43,8 +43,13 @@ struct BodyDrive {
   }
 };
 
+// The smallest body accepted (bounding-box diagonal of its vertices, m): below it the absolute
+// round-off of positions (1e-16 of coordinates of order 1 m) is no longer small beside the body.
+constexpr double kMinimumBodySize = 1e-9;
+
 // Builds a body from world-space vertices: hull, mass properties, principal frame.
-// `what` names the body in error messages. Density must be > 0 unless fixed (then it may be 0).
+// `what` names the body in error messages. Density must be > 0 unless fixed (then it may be 0);
+// a body smaller than kMinimumBodySize is an InputError.
 BodyModel make_body_model(const std::vector<Vec3>& world_vertices, double density, bool fixed,
                           const std::string& what, BodyState& initial_state);
 

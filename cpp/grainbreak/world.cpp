@@ -71,6 +71,24 @@ void World::set_pair_friction(const std::string& ma, const std::string& mb, doub
     throw InputError("set_pair_friction(" + ma + ", " + mb + "): friction must be finite and >= 0");
   const int a = material_index(ma), b = material_index(mb);
   pair_friction_[{std::min(a, b), std::max(a, b)}] = mu;
+  materials_checked_ = false;
+}
+
+void World::check_pair_materials() {
+  // A pair coefficient for a material no body has is a typo more often than a plan: the first
+  // step after the table or the bodies change says which (docs/design.md).
+  std::vector<char> used(material_names_.size(), 0);
+  for (const BodyModel& m : models_) used[m.material] = 1;
+  for (const auto& [pair, mu] : pair_friction_)
+    for (const int k : {pair.first, pair.second})
+      if (!used[k]) {
+        std::string known;
+        for (size_t j = 0; j < used.size(); ++j)
+          if (used[j]) known += (known.empty() ? "'" : ", '") + material_names_[j] + "'";
+        throw InputError("set_pair_friction: no body has material '" + material_names_[k] +
+                         "' (materials of the bodies: " + known + ")");
+      }
+  materials_checked_ = true;
 }
 
 double World::pair_friction(int body_a, int body_b) const {
@@ -93,6 +111,7 @@ int World::add_polyhedron(const std::vector<Vec3>& vertices, double density, con
   }
   models_.push_back(std::move(model));
   default_alert_ = -1;
+  materials_checked_ = false;
   states_.push_back(state);
   drives_.emplace_back();
   reactions_.push_back(Vec3::Zero());
@@ -392,6 +411,7 @@ const std::vector<int>& World::fragments() {
 }
 
 const StepStats& World::step() {
+  if (!materials_checked_) check_pair_materials();
   const double h = settings_.dt, theta = settings_.theta;
   const int n = num_bodies();
   const bool has_gravity = settings_.gravity.squaredNorm() > 0;

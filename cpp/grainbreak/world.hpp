@@ -96,6 +96,7 @@ class World {
   int check(int i) const;
   bool immovable(int i) const { return models_[i].fixed || drives_[i].all_imposed(); }
   double velocity_scale() const;
+  void check_pair_materials();
   void detect(const std::vector<Pose>& poses, double alert);
   void assemble(const std::vector<Pose>& poses, const std::vector<InverseMass>& inv);
   void assemble_bonds(const std::vector<Pose>& poses, const std::vector<InverseMass>& inv);
@@ -111,6 +112,7 @@ class World {
   std::vector<Bond> bonds_;
   std::vector<int> fragment_;  // per body; recomputed when a bond breaks or is added
   bool fragments_dirty_ = true;
+  bool materials_checked_ = false;  // every material of pair_friction_ has a body (checked at step)
 
   // Per-step work arrays, kept to avoid reallocations.
   BroadPhase broad_phase_;
