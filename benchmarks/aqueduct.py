@@ -126,6 +126,7 @@ def run(path, steps, tolerance=None, exact=False, criterion=None, max_iterations
     for k in checkpoints:
         result[f"moved_{k}"] = at[k][0]
         result[f"penetration_{k}"] = at[k][1]
+    result["exact_penetration_m"] = float("nan")
     if exact:
         c = world.contacts()
         pairs = sorted({(int(a), int(b)) for a, b, g in zip(c["body_a"], c["body_b"], c["gap"]) if g < 0})
