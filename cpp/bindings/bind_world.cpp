@@ -20,6 +20,12 @@ namespace {
 using RowMatrixX4d = Eigen::Matrix<double, Eigen::Dynamic, 4, Eigen::RowMajor>;
 
 // A 3-sequence whose entries may be None (free component); sets mask and values.
+StopCriterion parse_criterion(const std::string& name) {
+  if (name == "velocity") return StopCriterion::velocity;
+  if (name == "siconos") return StopCriterion::siconos;
+  throw InputError("criterion must be 'velocity' or 'siconos', got '" + name + "'");
+}
+
 void parse_components(const py::object& obj, const char* name, int offset, std::array<bool, 6>& mask, Vec6& value) {
   if (obj.is_none()) return;
   const py::sequence seq = obj.cast<py::sequence>();
@@ -64,7 +70,8 @@ void bind_world(py::module_& m) {
 
   py::class_<World>(m, "World", "Bodies, contacts and the Moreau-Jean time step (MODEL.md §2-§6).")
       .def(py::init([](double dt, const Vec3& gravity, double theta, double friction, py::object alert,
-                       double tolerance, int max_iterations, const std::string& breaking) {
+                       double tolerance, int max_iterations, const std::string& breaking, const std::string& criterion,
+                       py::object reference_speed) {
              WorldSettings s;
              s.breaking = breaking_rule(breaking);
              s.dt = dt;
@@ -75,16 +82,22 @@ void bind_world(py::module_& m) {
              if (!alert.is_none() && !(s.alert >= 0)) throw InputError("World: alert must be >= 0");
              s.solver.tolerance = tolerance;
              s.solver.max_iterations = max_iterations;
+             s.solver.criterion = parse_criterion(criterion);
+             s.reference_speed = reference_speed.is_none() ? 0.0 : reference_speed.cast<double>();
+             if (!reference_speed.is_none() && !(s.reference_speed > 0))
+               throw InputError("World: reference_speed must be > 0 (or None)");
              return World(s);
            }),
            py::arg("dt"), py::arg("gravity") = Vec3(0, 0, -9.81), py::arg("theta") = 0.5, py::arg("friction") = 0.3,
            py::arg("alert") = py::none(), py::arg("tolerance") = 1e-4, py::arg("max_iterations") = 1000,
-           py::arg("breaking") = "status",
+           py::arg("breaking") = "status", py::arg("criterion") = "siconos", py::arg("reference_speed") = py::none(),
            "dt: step (s); gravity (m/s^2); theta in [1/2, 1]; friction: default Coulomb coefficient; "
-           "alert: detection distance (m), default 5% of the median body radius; tolerance and "
-           "max_iterations of the NLGS solver (MODEL.md §6 error, sweeps); breaking: when an intact "
-           "bond point breaks, 'status' (its converged status is not stick: LMGC90's rule, the default) "
-           "or 'motion' (also the bodies separate or slip there) (MODEL.md §5).")
+           "alert: detection distance (m), default 5% of the median body radius; tolerance, "
+           "max_iterations (sweeps) and criterion of the NLGS solver (MODEL.md §6): 'siconos' (the "
+           "default: Siconos' normalised error) or 'velocity' (every point's velocity residual <= "
+           "tolerance x V, V = reference_speed, default |g| dt, or without gravity the largest body speed); "
+           "breaking: when an intact bond point breaks, 'status' (its converged status is not stick: "
+           "LMGC90's rule, the default) or 'motion' (also the bodies separate or slip there) (MODEL.md §5).")
       .def_property_readonly("breaking", [](const World& w) { return std::string(breaking_rule_name(w.settings().breaking)); },
                              "The bond breaking rule: 'status' or 'motion'.")
       .def(
@@ -131,15 +144,25 @@ void bind_world(py::module_& m) {
           "External force (N) at the centre of mass and torque (N m), world frame, kept until changed.")
       .def(
           "set_solver",
-          [](World& w, double tolerance, int max_iterations, const std::string& method) {
-            if (method != "nlgs" && method != "hybrid")
-              throw InputError("set_solver: unknown solver method '" + method + "': expected 'nlgs' or 'hybrid'");
-            w.set_solver(tolerance, max_iterations);
-            w.set_solver_method(method == "hybrid" ? SolverMethod::hybrid : SolverMethod::nlgs);
+          [](World& w, std::optional<double> tolerance, std::optional<int> max_iterations, py::object criterion,
+             py::object method) {
+            std::optional<StopCriterion> c;
+            if (!criterion.is_none()) c = parse_criterion(criterion.cast<std::string>());
+            std::optional<SolverMethod> solver;
+            if (!method.is_none()) {
+              const std::string name = method.cast<std::string>();
+              if (name != "nlgs" && name != "hybrid")
+                throw InputError("set_solver: unknown solver method '" + name + "': expected 'nlgs' or 'hybrid'");
+              solver = name == "hybrid" ? SolverMethod::hybrid : SolverMethod::nlgs;
+            }
+            w.set_solver(tolerance, max_iterations, c);
+            if (solver) w.set_solver_method(*solver);
           },
-          py::arg("tolerance"), py::arg("max_iterations"), py::arg("method") = "nlgs",
-          "Solver of the steps: tolerance on the MODEL.md §6 error, max_iterations, method 'nlgs' (sweeps) or "
-          "'hybrid' (NLGS, then semismooth Newton when NLGS stalls; max_iterations bounds both together).")
+          py::arg("tolerance") = py::none(), py::arg("max_iterations") = py::none(), py::arg("criterion") = py::none(),
+          py::arg("method") = py::none(),
+          "Replaces the given solver settings (tolerance, max_iterations, criterion 'velocity' or "
+          "'siconos', method 'nlgs' (sweeps) or 'hybrid' (NLGS, then semismooth Newton when NLGS "
+          "stalls; max_iterations bounds both together; it stops on the Siconos error)); the others stay.")
       .def(
           "local_problem",
           [](const World& w) {
@@ -259,6 +282,9 @@ void bind_world(py::module_& m) {
                                d["iterations"] = s.iterations;
                                d["error"] = s.error;
                                d["converged"] = s.converged;
+                               d["velocity_scale"] = s.velocity_scale;
+                               d["warm_started"] = s.warm_started;
+                               d["worst_contact"] = s.worst_contact;
                                d["contacts"] = s.contacts;
                                d["bond_points"] = s.bond_points;
                                d["broken_points"] = s.broken_points;
