@@ -377,7 +377,7 @@ void World::assemble(const std::vector<Pose>& poses, const std::vector<InverseMa
     // point of the pair that no point took by identity: a pair that persists keeps its load
     // instead of restarting a loaded point from zero (issue 11: the aqueduct's creep).
     for (size_t k = rows_before; k < rows_.size(); ++k) {
-      WarmEntry& entry = warm_next_[k];
+      WarmEntry& entry = warm_next_[k - bond_rows_.size()];  // rows: bond points first
       if (entry.matched) continue;
       auto nearest = last;
       double best = INFINITY;
