@@ -447,9 +447,6 @@ def test_fuzz_against_cgal():
     assert min(counts["beyond_alert"], counts["separated"], counts["overlapping"]) >= 30, counts
 
 
-@pytest.mark.xfail(strict=True, reason="issue 11: the fix (a face axis is realised when its deepest point shows "
-                   "the pair's best separation) made test_crushing's grain stop collapsing with the mesh gmsh "
-                   "gives after test_bonds; held back, see commit c8542ff and docs/design.md")
 def test_flush_faces_tilted_by_round_off_keep_their_face_manifold():
     """Two stacked blocks whose faces are flush to round-off (tilts of 1e-10 rad, overlaps of
     1e-11 m, as in LMGC90's aqueduct): the manifold is the 4-corner face contact every time, not a

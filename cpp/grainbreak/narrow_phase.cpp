@@ -642,7 +642,10 @@ bool collide(const ConvexShape& a, const Pose& pose_a, const ConvexShape& b, con
       face_manifold(B, fa.face, A, fa.support_vertex, true, alert, band, local);
     else
       face_manifold(A, fa.face, B, fa.support_vertex, false, alert, band, local);
-    return local.count > 0 && local.min_gap <= fa.separation + roundoff;
+    // Its deepest point shows the pair's separation (the best over all axes, which this face's own
+    // may trail by up to `bias`): flush faces tilted by round-off keep their face manifold
+    // instead of flipping to a one-point edge contact from one step to the next (issue 11).
+    return local.count > 0 && local.min_gap <= best_separation + roundoff;
   };
   bool realised = false;
   Axis used = best_axis;
