@@ -335,7 +335,135 @@ void bind_world(py::module_& m) {
           },
           "Fragment label of every body: bodies connected by intact bond points share a label.")
       .def("is_fixed", [](const World& w, int i) { return w.model(i).fixed; }, py::arg("body"))
-      .def_property_readonly("materials", &World::materials);
+      .def_property_readonly("materials", &World::materials)
+      .def(
+          "state",
+          [](const World& w) {
+            const int n = w.num_bodies();
+            RowMatrixX3d position(n, 3), velocity(n, 3), angular(n, 3), force(n, 3), torque(n, 3);
+            RowMatrixX4d orientation(n, 4);
+            Eigen::Matrix<double, Eigen::Dynamic, 6, Eigen::RowMajor> imposed_value(n, 6);
+            py::array_t<bool> imposed({py::ssize_t(n), py::ssize_t(6)});
+            for (int i = 0; i < n; ++i) {
+              const BodyState& s = w.state(i);
+              const BodyDrive& d = w.drive(i);
+              position.row(i) = s.position.transpose();
+              orientation.row(i) << s.orientation.w(), s.orientation.x(), s.orientation.y(), s.orientation.z();
+              velocity.row(i) = s.velocity.transpose();
+              angular.row(i) = s.angular_velocity.transpose();
+              force.row(i) = d.force.transpose();
+              torque.row(i) = d.torque.transpose();
+              imposed_value.row(i) = d.imposed_value.transpose();
+              for (int k = 0; k < 6; ++k) imposed.mutable_at(i, k) = d.imposed[k];
+            }
+            std::vector<double> cn, ct;
+            std::vector<int8_t> intact, status;
+            std::vector<Vec3> impulse;
+            for (const Bond& b : w.bonds()) {
+              cn.push_back(b.cohesion_n);
+              ct.push_back(b.cohesion_t);
+              for (const BondPoint& p : b.points) {
+                intact.push_back(p.intact);
+                status.push_back(int8_t(p.status));
+                impulse.push_back(p.impulse);
+              }
+            }
+            RowMatrixX3d bond_impulse(impulse.size(), 3);
+            for (size_t k = 0; k < impulse.size(); ++k) bond_impulse.row(k) = impulse[k].transpose();
+            const World::WarmStartTable warm = w.warm_start();
+            RowMatrixX3d warm_impulse(warm.impulse.size(), 3);
+            for (size_t k = 0; k < warm.impulse.size(); ++k) warm_impulse.row(k) = warm.impulse[k].transpose();
+            py::dict d;
+            d["position"] = position;
+            d["orientation"] = orientation;
+            d["velocity"] = velocity;
+            d["angular_velocity"] = angular;
+            d["imposed"] = imposed;
+            d["imposed_value"] = imposed_value;
+            d["force"] = force;
+            d["torque"] = torque;
+            d["cohesion_n"] = py::array_t<double>(cn.size(), cn.data());
+            d["cohesion_t"] = py::array_t<double>(ct.size(), ct.data());
+            d["bond_intact"] = py::array_t<int8_t>(intact.size(), intact.data());
+            d["bond_status"] = py::array_t<int8_t>(status.size(), status.data());
+            d["bond_impulse"] = bond_impulse;
+            d["warm_pair"] = py::array_t<uint64_t>(warm.pair.size(), warm.pair.data());
+            d["warm_feature"] = py::array_t<uint64_t>(warm.feature.size(), warm.feature.data());
+            d["warm_impulse"] = warm_impulse;
+            d["time"] = w.time();
+            d["step_count"] = w.step_count();
+            d["tolerance"] = w.settings().solver.tolerance;
+            d["max_iterations"] = w.settings().solver.max_iterations;
+            return d;
+          },
+          "The whole mutable state as a dict of numpy arrays (checkpoints): per body (#B rows) position, "
+          "orientation (w, x, y, z), velocity, angular_velocity, imposed (#B by 6 bool), imposed_value, "
+          "force, torque; per bond cohesion_n, cohesion_t; per bond point (the order of bonds()) "
+          "bond_intact, bond_status, bond_impulse; the warm-start table warm_pair, warm_feature, "
+          "warm_impulse; time, step_count, tolerance, max_iterations. restore() takes it back.")
+      .def(
+          "restore",
+          [](World& w, const py::dict& d) {
+            const auto get = [&](const char* key) {
+              if (!d.contains(key)) throw InputError(std::string("restore: the state has no '") + key + "'");
+              return py::object(d[key]);
+            };
+            const int n = w.num_bodies();
+            const auto rows = [&](const char* key, Eigen::Index cols, Eigen::Index expected) {
+              using M = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+              M m = get(key).cast<M>();
+              if (m.rows() != expected || m.cols() != cols)
+                throw InputError(std::string("restore: '") + key + "' must be " + std::to_string(expected) + " by " +
+                                 std::to_string(cols) + ", got " + std::to_string(m.rows()) + " by " +
+                                 std::to_string(m.cols()) + " (a World built differently?)");
+              return m;
+            };
+            const auto position = rows("position", 3, n), orientation = rows("orientation", 4, n);
+            const auto velocity = rows("velocity", 3, n), angular = rows("angular_velocity", 3, n);
+            const auto imposed_value = rows("imposed_value", 6, n), force = rows("force", 3, n);
+            const auto torque = rows("torque", 3, n), imposed = rows("imposed", 6, n);
+            int points = 0;
+            for (const Bond& b : w.bonds()) points += int(b.points.size());
+            const Eigen::Index nb = Eigen::Index(w.bonds().size());
+            const auto cn = rows("cohesion_n", 1, nb), ct = rows("cohesion_t", 1, nb);
+            const auto intact = rows("bond_intact", 1, points), status = rows("bond_status", 1, points);
+            const auto bond_impulse = rows("bond_impulse", 3, points);
+            World::WarmStartTable warm;
+            warm.pair = get("warm_pair").cast<std::vector<uint64_t>>();
+            warm.feature = get("warm_feature").cast<std::vector<uint64_t>>();
+            const auto warm_impulse = rows("warm_impulse", 3, Eigen::Index(warm.pair.size()));
+            for (Eigen::Index k = 0; k < warm_impulse.rows(); ++k) warm.impulse.push_back(warm_impulse.row(k).transpose());
+            for (int i = 0; i < n; ++i) {
+              BodyState s;
+              BodyDrive dr;
+              s.position = position.row(i).transpose();
+              s.orientation = Quat(orientation(i, 0), orientation(i, 1), orientation(i, 2), orientation(i, 3));
+              s.velocity = velocity.row(i).transpose();
+              s.angular_velocity = angular.row(i).transpose();
+              for (int k = 0; k < 6; ++k) dr.imposed[k] = imposed(i, k) != 0;
+              dr.imposed_value = imposed_value.row(i).transpose();
+              dr.force = force.row(i).transpose();
+              dr.torque = torque.row(i).transpose();
+              w.restore_body(i, s, dr);
+            }
+            int k = 0;
+            for (int b = 0; b < int(nb); ++b) {
+              w.set_bond_cohesion(b, cn(b, 0), ct(b, 0));
+              for (int p = 0; p < int(w.bonds()[b].points.size()); ++p, ++k) {
+                const int st = int(status(k, 0));
+                if (st < 0 || st > 2) throw InputError("restore: bond_status " + std::to_string(k) + " is not 0, 1 or 2");
+                w.restore_bond_point(b, p, intact(k, 0) != 0, bond_impulse.row(k).transpose(), ContactStatus(st));
+              }
+            }
+            w.restore_warm_start(warm);
+            w.restore_clock(get("time").cast<double>(), get("step_count").cast<long>());
+            w.set_solver(get("tolerance").cast<double>(), get("max_iterations").cast<int>());
+          },
+          py::arg("state"),
+          "Restores a state() taken from a World built the same way (same bodies and bonds in the same "
+          "order): stepping on is then bit-identical. ValueError names a missing or misshapen entry.")
+      .def("set_bond_cohesion", &World::set_bond_cohesion, py::arg("bond"), py::arg("cohesion_n"),
+           py::arg("cohesion_t") = -1.0, "Sets a bond's strengths (Pa; cohesion_t < 0: equal to cohesion_n).");
 }
 
 }  // namespace grainbreak_bindings

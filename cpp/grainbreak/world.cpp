@@ -475,4 +475,74 @@ const StepStats& World::step() {
   return stats_;
 }
 
+World::WarmStartTable World::warm_start() const {
+  WarmStartTable t;
+  for (const WarmEntry& e : warm_) {
+    t.pair.push_back(e.pair);
+    t.feature.push_back(e.feature);
+    t.impulse.push_back(e.impulse);
+  }
+  return t;
+}
+
+void World::restore_warm_start(const WarmStartTable& t) {
+  if (t.feature.size() != t.pair.size() || t.impulse.size() != t.pair.size())
+    throw InputError("restore_warm_start: pair, feature and impulse differ in length");
+  std::vector<WarmEntry> warm(t.pair.size());
+  for (size_t k = 0; k < warm.size(); ++k) {
+    require_finite(t.impulse[k], "restore_warm_start: impulse " + std::to_string(k));
+    warm[k] = WarmEntry{t.pair[k], t.feature[k], t.impulse[k]};
+    if (k > 0 && (warm[k].pair < warm[k - 1].pair || (warm[k].pair == warm[k - 1].pair && warm[k].feature < warm[k - 1].feature)))
+      throw InputError("restore_warm_start: entries are not sorted by (pair, feature) at " + std::to_string(k));
+  }
+  warm_.swap(warm);
+}
+
+void World::restore_body(int i, const BodyState& state, const BodyDrive& drive) {
+  check(i);
+  const std::string what = "restore_body: body " + std::to_string(i);
+  require_finite(state.position, what + ": position");
+  require_finite(state.velocity, what + ": velocity");
+  require_finite(state.angular_velocity, what + ": angular_velocity");
+  require_finite(drive.force, what + ": force");
+  require_finite(drive.torque, what + ": torque");
+  if (!state.orientation.coeffs().allFinite() || std::abs(state.orientation.norm() - 1) > 1e-9)
+    throw InputError(what + ": orientation must be a finite unit quaternion");
+  if (!drive.imposed_value.allFinite()) throw InputError(what + ": imposed values must be finite");
+  states_[i] = state;
+  drives_[i] = drive;
+}
+
+void World::set_bond_cohesion(int k, double cohesion_n, double cohesion_t) {
+  if (k < 0 || k >= int(bonds_.size()))
+    throw InputError("unknown bond index " + std::to_string(k) + " (the world has " + std::to_string(bonds_.size()) + " bonds)");
+  const std::string what = "set_bond_cohesion(" + std::to_string(k) + ")";
+  if (!(cohesion_n > 0) || !std::isfinite(cohesion_n))
+    throw InputError(what + ": cohesion_n must be finite and > 0, got " + std::to_string(cohesion_n));
+  if (cohesion_t < 0) cohesion_t = cohesion_n;
+  if (!(cohesion_t > 0) || !std::isfinite(cohesion_t))
+    throw InputError(what + ": cohesion_t must be finite and > 0, got " + std::to_string(cohesion_t));
+  bonds_[k].cohesion_n = cohesion_n;
+  bonds_[k].cohesion_t = cohesion_t;
+}
+
+void World::restore_bond_point(int k, int p, bool intact, const Vec3& impulse, ContactStatus status) {
+  if (k < 0 || k >= int(bonds_.size()))
+    throw InputError("unknown bond index " + std::to_string(k) + " (the world has " + std::to_string(bonds_.size()) + " bonds)");
+  if (p < 0 || p >= int(bonds_[k].points.size()))
+    throw InputError("restore_bond_point: bond " + std::to_string(k) + " has no point " + std::to_string(p));
+  require_finite(impulse, "restore_bond_point: bond " + std::to_string(k) + ": impulse");
+  BondPoint& bp = bonds_[k].points[p];
+  bp.intact = intact;
+  bp.impulse = impulse;
+  bp.status = status;
+  fragments_dirty_ = true;
+}
+
+void World::restore_clock(double time, long step_count) {
+  if (!std::isfinite(time) || step_count < 0) throw InputError("restore_clock: time must be finite and step_count >= 0");
+  time_ = time;
+  step_count_ = step_count;
+}
+
 }  // namespace grainbreak

@@ -137,6 +137,23 @@ class World {
   StepStats stats_;
   double time_ = 0;
   long step_count_ = 0;
+
+ public:
+  // Checkpoints: the mutable state a step reads beyond the bodies and bonds as added (body states
+  // and drives, bond cohesions and points, the warm-start table, the clock, the solver settings).
+  // A restore needs a World built the same way (same bodies and bonds in the same order); after
+  // it, stepping is bit-identical to the World the state was read from.
+  struct WarmStartTable {
+    std::vector<uint64_t> pair, feature;  // sorted by (pair, feature), as a step leaves them
+    std::vector<Vec3> impulse;            // world impulses, N s
+  };
+  WarmStartTable warm_start() const;
+  void restore_warm_start(const WarmStartTable& table);
+  void restore_body(int i, const BodyState& state, const BodyDrive& drive);
+  // Sets a bond's strengths (Pa; c_t < 0 means c_t = c_n), e.g. after a deposition at another cohesion.
+  void set_bond_cohesion(int bond, double cohesion_n, double cohesion_t);
+  void restore_bond_point(int bond, int point, bool intact, const Vec3& impulse, ContactStatus status);
+  void restore_clock(double time, long step_count);
 };
 
 }  // namespace grainbreak

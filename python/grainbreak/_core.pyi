@@ -90,6 +90,18 @@ class World:
         """
         Coulomb coefficient between two materials (as LMGC90's contact-behaviour tables).
         """
+    def state(self) -> dict:
+        """
+        The whole mutable state as a dict of numpy arrays (checkpoints): per body (#B rows) position, orientation (w, x, y, z), velocity, angular_velocity, imposed (#B by 6 bool), imposed_value, force, torque; per bond cohesion_n, cohesion_t; per bond point (the order of bonds()) bond_intact, bond_status, bond_impulse; the warm-start table warm_pair, warm_feature, warm_impulse; time, step_count, tolerance, max_iterations. restore() takes it back.
+        """
+    def restore(self, state: dict) -> None:
+        """
+        Restores a state() taken from a World built the same way (same bodies and bonds in the same order): stepping on is then bit-identical. ValueError names a missing or misshapen entry.
+        """
+    def set_bond_cohesion(self, bond: typing.SupportsInt | typing.SupportsIndex, cohesion_n: typing.SupportsFloat | typing.SupportsIndex, cohesion_t: typing.SupportsFloat | typing.SupportsIndex = -1.0) -> None:
+        """
+        Sets a bond's strengths (Pa; cohesion_t < 0: equal to cohesion_n).
+        """
     def set_solver(self, tolerance: typing.SupportsFloat | typing.SupportsIndex, max_iterations: typing.SupportsInt | typing.SupportsIndex) -> None:
         ...
     def step(self, n: typing.SupportsInt | typing.SupportsIndex = 1) -> None:

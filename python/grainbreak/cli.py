@@ -1,4 +1,4 @@
-"""Command line: ``grainbreak demo`` (and ``python -m grainbreak demo``)."""
+"""Command line: ``grainbreak demo|impact|oedometer|plot`` (and ``python -m grainbreak ...``)."""
 from __future__ import annotations
 
 import argparse
@@ -89,6 +89,98 @@ def run_impact(out_dir="out/impact", cohesions=(1e4, 1e5, 1e6), speed=2.0, durat
     print(f"VTK series in {out_dir}/ (impact_c*_bodies.pvd: colour by 'fragment'; *_bonds.pvd: 'intact', 'force')")
 
 
+def add_oedometer_parsers(sub):
+    """The ``oedometer`` and ``plot`` subcommands (paper §4)."""
+    import dataclasses
+
+    from .oedometer import HELP, PRESETS, OedometerParameters
+
+    oed = sub.add_parser("oedometer", help="oedometric compression of breakable grains (paper §4, Figs. 4-9)",
+                         description="Deposits a sample of breakable grains, compresses it for each cohesion (one "
+                                     "HDF5 results file, CSV and, with --vtk-every, VTK frames each), then draws "
+                                     "Figs. 4-9. Units: SI (m, s, Pa, kg).")
+    oed.add_argument("--preset", default="quick", choices=sorted(PRESETS),
+                     help="quick: 40 grains in 11 x 11 cm, a few minutes; paper: 855 grains in 30 x 30 cm; "
+                          "tiny: 10 grains, for tests (default quick)")
+    oed.add_argument("--cohesion", type=float, nargs="+", default=[1e3, 1e5, 1e7],
+                     help="cohesions to run, Pa (default the paper's 1, 1e2, 1e4 kPa = 1e3 1e5 1e7)")
+    oed.add_argument("--out", default="out/oedometer", help="output folder (default out/oedometer)")
+    oed.add_argument("--resume", metavar="RESULTS", help="continue this results file from its last checkpoint")
+    oed.add_argument("--sample", metavar="RESULTS", help="compress the deposited sample of this results file "
+                                                         "(no new deposition; its sample parameters are used)")
+    oed.add_argument("--no-progress", action="store_true", help="no progress bar")
+    defaults = OedometerParameters()
+    for f in dataclasses.fields(OedometerParameters):
+        if f.name in ("preset", "cohesion"):
+            continue
+        value = getattr(defaults, f.name)
+        flag = "--" + f.name.replace("_", "-")
+        meaning = HELP[f.name] + " (preset value by default)"
+        if isinstance(value, tuple):
+            oed.add_argument(flag, type=type(value[0]), nargs=2, default=None, help=meaning)
+        elif f.name == "control":
+            oed.add_argument(flag, choices=("strain", "stress"), default=None, help=meaning)
+        elif f.name == "breaking" or f.name == "fractal_dimension":
+            oed.add_argument(flag, type=str if f.name == "breaking" else float, default=None, help=meaning)
+        else:
+            oed.add_argument(flag, type=type(value), default=None, help=meaning)
+    plot = sub.add_parser("plot", help="draw Figs. 4-9 again from oedometer results files")
+    plot.add_argument("results", nargs="+", help="oedometer results files (.h5), one per cohesion")
+    plot.add_argument("--out", default=None, help="output folder (default the first file's)")
+    plot.add_argument("--stress", type=float, nargs=2, default=None, help="the two stresses of Fig. 9, Pa")
+
+
+def run_oedometer_cli(args):
+    """Runs (or resumes) the oedometer for every cohesion, prints a summary, draws the figures."""
+    import dataclasses
+
+    from . import oedometer, oedometer_plots
+
+    progress = not args.no_progress
+    if args.resume:
+        out = Path(args.resume).parent
+        summary = oedometer.resume(args.resume, progress=progress, vtk_dir=Path(args.resume).with_suffix(""))
+        paths = [Path(summary["path"])]
+    else:
+        overrides = {}
+        for f in dataclasses.fields(oedometer.OedometerParameters):
+            value = getattr(args, f.name, None)
+            if f.name not in ("preset", "cohesion") and value is not None:
+                overrides[f.name] = tuple(value) if isinstance(value, list) else value
+        params = oedometer.preset(args.preset, cohesion=args.cohesion[0], **overrides)
+        for c in args.cohesion:
+            params.replace(cohesion=c)  # every cohesion checked before the first run
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        t0 = time.perf_counter()
+        if args.sample:
+            stored = oedometer.parameters_from_file(args.sample)
+            sample_fields = ("n_grains", "max_size", "elongation", "vertex_range", "subgrain_range", "box", "seed",
+                             "density", "cell_factor")
+            params = params.replace(**{k: getattr(stored, k) for k in sample_fields})
+            sample = oedometer.load_sample(args.sample)
+        else:
+            sample = oedometer.prepare_sample(params, progress=progress)
+        report = sample["report"]
+        print(f"sample: {params.n_grains} grains, subgrains per grain {sample['histogram']}, deposited in "
+              f"{report['steps']} steps ({report['time']:.3f} s simulated), height {100 * report['height']:.2f} cm, "
+              f"deepest overlap {1e6 * report['deepest_overlap']:.1f} um, {time.perf_counter() - t0:.1f} s wall")
+        paths = []
+        for c in args.cohesion:
+            path = out / f"oedometer_{params.preset}_c{c:.0e}.h5"
+            summary = oedometer.run(params.replace(cohesion=c), path, progress=progress, sample=sample,
+                                    vtk_dir=path.with_suffix("") if params.vtk_every else None)
+            paths.append(path)
+            f = summary["final"]
+            print(f"c = {c:.0e} Pa: {summary['steps']} steps, {summary['wall_seconds']:.1f} s wall; own weight broke "
+                  f"{summary['weight_check_broken']} of {summary['bond_points']} bond points; at the end "
+                  f"strain {f['strain_v']:.3f}, sigma_v {f['stress_v_top'] / 1e3:.4g} kPa (bottom "
+                  f"{f['stress_v_bottom'] / 1e3:.4g}), e {f['void_ratio']:.3f}, bonds {100 * f['bonds_remaining']:.1f} %, "
+                  f"{int(f['fragments'])} fragments, B_r {f['breakage_ratio']:.3f} -> {path}")
+    for png in oedometer_plots.plot(paths, out_dir=out):
+        print(f"figure: {png}")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="grainbreak", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -99,11 +191,26 @@ def main(argv=None):
     impact = sub.add_parser("impact", help="breakable grains dropped on a plate, for three cohesions")
     impact.add_argument("--out", default="out/impact", help="output folder (default out/impact)")
     impact.add_argument("--speed", type=float, default=2.0, help="impact speed in m/s (default 2)")
+    add_oedometer_parsers(sub)
     args = parser.parse_args(argv)
     if args.command == "demo":
         run_demo(out_dir=args.out, duration=args.duration, seed=args.seed)
     elif args.command == "impact":
         run_impact(out_dir=args.out, speed=args.speed)
+    elif args.command == "oedometer":
+        _user_errors(run_oedometer_cli, args, parser)
+    elif args.command == "plot":
+        from .oedometer_plots import plot
+
+        _user_errors(lambda a: [print(f"figure: {p}") for p in plot(a.results, a.out, a.stress)], args, parser)
+
+
+def _user_errors(function, args, parser):
+    """Bad input (ValueError) ends the command with its message, not a traceback."""
+    try:
+        function(args)
+    except ValueError as exc:
+        parser.exit(2, f"grainbreak {args.command}: error: {exc}\n")
 
 
 if __name__ == "__main__":

@@ -121,6 +121,21 @@ class ResultsFile:
         self._h5.flush()
         return node
 
+    def truncate(self, series, rows):
+        """Keeps the first ``rows`` rows of every column of ``series`` (a resumed run drops the rows
+        written after its checkpoint). Flushed to disk before returning."""
+        if series in self._h5:
+            for dataset in self._h5[series].values():
+                if dataset.shape[0] > rows:
+                    dataset.resize(rows, axis=0)
+        self._h5.flush()
+
+    def delete(self, name):
+        """Removes the dataset or group ``name`` if present."""
+        if name in self._h5:
+            del self._h5[name]
+            self._h5.flush()
+
     def flush(self):
         self._h5.flush()
 

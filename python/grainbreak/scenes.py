@@ -25,14 +25,16 @@ def box_vertices(center, half_extents):
     return c + signs * h
 
 
-def open_box(world, inner, thickness, floor_z=0.0, material="wall"):
+def open_box(world, inner, thickness, floor_z=0.0, material="wall", floor_material=None):
     """Fixed floor and four walls around an inner section ``inner = (Lx, Ly, H)`` centred on x = y = 0.
 
+    floor_material: the floor's material (default ``material``, the walls').
     Returns the body indices (floor, -x, +x, -y, +y).
     """
     lx, ly, hz = inner
     t = thickness
-    bodies = [world.add_box((0, 0, floor_z - t / 2), (lx / 2 + t, ly / 2 + t, t / 2), fixed=True, material=material)]
+    bodies = [world.add_box((0, 0, floor_z - t / 2), (lx / 2 + t, ly / 2 + t, t / 2), fixed=True,
+                            material=material if floor_material is None else floor_material)]
     for sign in (-1, 1):
         bodies.append(world.add_box((sign * (lx / 2 + t / 2), 0, floor_z + hz / 2), (t / 2, ly / 2 + t, hz / 2),
                                     fixed=True, material=material))

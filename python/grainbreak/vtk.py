@@ -81,6 +81,20 @@ class VtkSeries:
         self._write_collections()
         return k
 
+    @property
+    def times(self):
+        """Simulated time of every frame written so far (s)."""
+        return [frame[0] for frame in self._frames]
+
+    def resume(self, times, bonds=True):
+        """Continues a series whose first ``len(times)`` frames (at these times) are on disk, e.g.
+        after a checkpoint: later frames are numbered on from there and the ``.pvd`` files list
+        only these and the new ones."""
+        self._frames = [(float(t), f"{self.name}_bodies_{k:05d}.vtu", f"{self.name}_contacts_{k:05d}.vtu",
+                         f"{self.name}_bonds_{k:05d}.vtu" if bonds else None) for k, t in enumerate(times)]
+        if self._frames:
+            self._write_collections()
+
     def _write_collections(self):
         for kind, column in (("bodies", 1), ("contacts", 2), ("bonds", 3)):
             if self._frames[-1][column] is None:
