@@ -200,6 +200,7 @@ def test_cli_end_to_end_and_resume_after_sigkill_is_bit_identical(tmp_path):
                  "fig9_breakage_ratio"):
         assert (tmp_path / "a" / f"{name}.png").stat().st_size > 1000
     assert first.with_suffix(".csv").exists()
+    assert (tmp_path / "a" / "oedometer_tiny_c5e+01" / "oedometer_bodies.pvd").exists()  # VTK frames
     # Killed (SIGKILL) once a compression checkpoint after step 0 is on disk, then resumed.
     second = tmp_path / "b" / "oedometer_tiny_c5e+01.h5"
     # The same sample (gmsh's meshes depend on the process: the sample is taken from the first file).

@@ -139,8 +139,16 @@ def run_oedometer_cli(args):
     progress = not args.no_progress
     if args.resume:
         out = Path(args.resume).parent
-        summary = oedometer.resume(args.resume, progress=progress, vtk_dir=Path(args.resume).with_suffix(""))
-        paths = [Path(summary["path"])]
+        oedometer.resume(args.resume, progress=progress, vtk_dir=Path(args.resume).with_suffix(""))
+        # Figures of every finished run beside it (the other cohesions of the same command).
+        paths = []
+        for candidate in sorted(out.glob("oedometer_*.h5")):
+            try:
+                with oedometer.results.open_results(candidate, oedometer.EXPERIMENT) as h5:
+                    if h5.attrs.get("completed", False):
+                        paths.append(candidate)
+            except ValueError:
+                continue
     else:
         overrides = {}
         for f in dataclasses.fields(oedometer.OedometerParameters):

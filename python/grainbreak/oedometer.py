@@ -97,7 +97,7 @@ class OedometerParameters:
     reaches the limit is kept and counted in the ``unconverged`` column); ``breaking``: the
     World's breaking rule (None: the World's default).
     Output: a row every ``output_every`` steps; GSD snapshot every ``gsd_every`` rows; VTK frame
-    every ``vtk_every`` rows (0: none); checkpoint every ``checkpoint_every`` steps; running median
+    every ``vtk_every`` rows (default 50; 0: none; written by the command line beside the file); checkpoint every ``checkpoint_every`` steps; running median
     over ``median_window`` rows; ``fractal_dimension`` D of Einav's fractal final state (the extra
     column breakage_ratio_fractal; None: NaN).
     """
@@ -139,7 +139,7 @@ class OedometerParameters:
     breaking: str | None = None
     output_every: int = 10
     gsd_every: int = 10
-    vtk_every: int = 0
+    vtk_every: int = 50
     checkpoint_every: int = 500
     median_window: int = 11
     fractal_dimension: float | None = 2.5
@@ -207,12 +207,18 @@ class OedometerParameters:
         return dataclasses.replace(self, **changes)
 
 
-#: Presets. "paper": paper §4 (855 grains, 30 x 30 cm). "quick": 40 grains of the same kind in a
-#: box scaled by (40/855)^(1/3) = 0.36 (11 x 11 cm), all three cohesions in a few minutes.
+#: Presets. "paper": paper §4 (855 grains, 30 x 30 cm). "medium": 40 grains of the same kind in a
+#: box scaled by (40/855)^(1/3) = 0.36 (11 x 11 cm), a ramp to 2 MPa at 0.25 s per decade, at most
+#: 150 sweeps per step (about 5 min per cohesion here). "quick": 24 grains in 9 x 9 cm (scale
+#: (24/855)^(1/3) = 0.30), dt 2e-3 s, to strain 0.35: all three cohesions in a few minutes.
 #: "tiny": 10 grains in 7 x 7 cm, a fast plate, up to 20 kPa, for tests.
 PRESETS = {
     "paper": {},
-    "quick": dict(n_grains=40, box=(0.11, 0.11), checkpoint_every=200, output_every=5, gsd_every=10),
+    "quick": dict(n_grains=24, box=(0.09, 0.09), dt=2e-3, stress_decade_time=0.25, max_stress=2e6,
+                  max_strain=0.35, max_iterations=150, checkpoint_every=200, output_every=5, gsd_every=10,
+                  vtk_every=20),
+    "medium": dict(n_grains=40, box=(0.11, 0.11), stress_decade_time=0.25, max_stress=2e6, max_iterations=150,
+                   checkpoint_every=200, output_every=5, gsd_every=10, vtk_every=20),
     "tiny": dict(n_grains=10, box=(0.07, 0.07), subgrain_range=(4, 6), plate_speed=0.05, stress_decade_time=0.05,
                  max_stress=2e4, max_strain=0.15, output_every=5, gsd_every=4, checkpoint_every=40, weight_check_steps=5, max_deposition_time=3.0),
 }

@@ -99,29 +99,12 @@ def plot(paths, out_dir=None, stresses=None):
         ax.grid(alpha=0.3)
         save(fig, name)
 
-    # Fig. 8: GSD at several strains, of the strongest cohesion (the paper shows 1e4 kPa).
+    # Fig. 8: GSD at several strains, of the strongest cohesion (the paper shows 1e4 kPa), and one
+    # figure per cohesion beside it.
+    for path, params, curves in runs:
+        save(_gsd_figure(plt, path, params), f"fig8_gsd_c{params['cohesion']:.0e}.png")
     path, params, curves = runs[-1]
-    with results.open_results(path, EXPERIMENT) as h5:
-        snaps = [(h5["gsd"][k].attrs["strain_v"], h5["gsd"][k]["size"][()], h5["gsd"][k]["mass"][()])
-                 for k in sorted(h5.get("gsd", {}).keys())]
-        final = (h5["gsd_final_state"]["size"][()], h5["gsd_final_state"]["mass"][()]) \
-            if "gsd_final_state" in h5 else None
-    fig, ax = plt.subplots(figsize=(5.5, 4))
-    picks = np.unique(np.linspace(0, len(snaps) - 1, min(6, len(snaps))).round().astype(int)) if snaps else []
-    for k in picks:
-        strain, size, mass = snaps[k]
-        d, f = granulometry.grain_size_distribution(size, mass)
-        ax.step(1e3 * d, 100 * f, where="post", label=f"$\\varepsilon_v$ = {strain:.3f}")
-    if final is not None:
-        d, f = granulometry.grain_size_distribution(*final)
-        ax.step(1e3 * d, 100 * f, where="post", color="k", ls="--", label="final state (all subgrains)")
-    ax.set_xscale("log")
-    ax.set_xlabel("grain size d (mm)")
-    ax.set_ylabel("passing (% of mass)")
-    ax.set_title(_label(params))
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    save(fig, "fig8_gsd.png")
+    save(_gsd_figure(plt, path, params), "fig8_gsd.png")
 
     # Fig. 9: B_r against cohesion at two stresses.
     if stresses is None:
@@ -182,3 +165,29 @@ def _sample_figure(plt, tets, labels, title):
     ax.view_init(elev=20, azim=35)
     ax.set_title(title)
     return fig
+
+
+def _gsd_figure(plt, path, params):
+    """Fig. 8 of one run: the GSD snapshots at up to 6 strains and the final-state curve."""
+    with results.open_results(path, EXPERIMENT) as h5:
+        snaps = [(h5["gsd"][k].attrs["strain_v"], h5["gsd"][k]["size"][()], h5["gsd"][k]["mass"][()])
+                 for k in sorted(h5.get("gsd", {}).keys())]
+        final = (h5["gsd_final_state"]["size"][()], h5["gsd_final_state"]["mass"][()]) \
+            if "gsd_final_state" in h5 else None
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    picks = np.unique(np.linspace(0, len(snaps) - 1, min(6, len(snaps))).round().astype(int)) if snaps else []
+    for k in picks:
+        strain, size, mass = snaps[k]
+        d, f = granulometry.grain_size_distribution(size, mass)
+        ax.step(1e3 * d, 100 * f, where="post", label=f"$\\varepsilon_v$ = {strain:.3f}")
+    if final is not None:
+        d, f = granulometry.grain_size_distribution(*final)
+        ax.step(1e3 * d, 100 * f, where="post", color="k", ls="--", label="final state (all subgrains)")
+    ax.set_xscale("log")
+    ax.set_xlabel("grain size d (mm)")
+    ax.set_ylabel("passing (% of mass)")
+    ax.set_title(_label(params))
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return fig
+

@@ -1,0 +1,150 @@
+"""Oedometer cost (issue 9 §5): the paper preset's deposition and compression per step, and a
+projection of a whole run per cohesion; optionally the quick preset's rate / dt independence.
+
+    python benchmarks/oedometer.py [--preset paper] [--compression-steps 60] [--check-rate]
+
+Prints, and appends to benchmarks/results/intel-xeon-processor-2cpu/oedometer.csv: phase, bodies,
+contact points, bond points, sweeps per step, ms per step (median over blocks of steps), steps
+per 1 % strain. The machine is shared (2 cores, several agents): times are contended, sweeps are
+not. The projection is marked as one: measured ms per step x the steps a phase needs.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from grainbreak import ConvergenceWarning, oedometer, results
+
+RESULTS = Path(__file__).parent / "results" / "intel-xeon-processor-2cpu" / "oedometer.csv"
+
+
+def timed_steps(world, steps, block=10, drive=None):
+    """Steps the world in blocks; returns (median ms per step over blocks, mean sweeps, stats)."""
+    times, sweeps, unconverged = [], [], 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        for _ in range(max(1, steps // block)):
+            t0 = time.perf_counter()
+            for _ in range(block):
+                if drive is not None:
+                    drive()
+                world.step()
+                s = world.solver_stats
+                sweeps.append(s["iterations"])
+                unconverged += not s["converged"]
+            times.append(1e3 * (time.perf_counter() - t0) / block)
+    s = world.solver_stats
+    return float(np.median(times)), float(np.mean(sweeps)), {"contacts": s["contacts"], "bond_points": s["bond_points"],
+                                                             "unconverged": unconverged, "steps": len(sweeps)}
+
+
+def record(rows, **row):
+    rows.append(row)
+    print("  " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()), flush=True)
+
+
+def measure(preset, compression_steps, cohesion, **overrides):
+    params = oedometer.preset(preset, cohesion=cohesion, **overrides)
+    rows = []
+    print(f"{preset} preset: {params.n_grains} grains, box {params.box} m (shared 2-core machine: times contended)")
+    t0 = time.perf_counter()
+    made = oedometer.make_sample(params)
+    n_sub = int(made["counts"].sum())
+    print(f"sample: {n_sub} subgrains, counts {made['histogram']}, generated and meshed in "
+          f"{time.perf_counter() - t0:.1f} s")
+    with tempfile.TemporaryDirectory() as tmp:
+        rf = results.ResultsFile(Path(tmp) / "dep.h5", "oedometer", params)
+        t0 = time.perf_counter()
+        deposited, report = oedometer.deposit(params, rf, made["meshes"], progress=True)
+        wall = time.perf_counter() - t0
+        rf.close()
+    record(rows, phase="deposition (whole run)", bodies=params.n_grains, steps=report["steps"],
+           ms_per_step=1e3 * wall / report["steps"], wall_s=wall, height_m=report["height"],
+           deepest_overlap_m=report["deepest_overlap"])
+    world, info = oedometer._compression_world(params, deposited)
+    plate = info["plate"]
+    area = params.box[0] * params.box[1]
+    last = {"stress": 0.0}
+
+    def drive():
+        oedometer._drive_plate(world, params, plate, last["stress"])
+
+    ms, sweeps, stats = timed_steps(world, compression_steps, drive=drive)
+    height = info["top"]
+    steps_per_percent = 0.01 * height / (params.plate_speed * params.dt)
+    record(rows, phase="compression (first steps)", bodies=len(info["subgrains"]), **stats, sweeps_per_step=sweeps,
+           ms_per_step=ms, steps_per_percent_strain_at_full_speed=steps_per_percent,
+           stress_top_kpa=world.reaction(plate)[2] / area / 1e3)
+    # Projection: the servo moves at most at plate_speed, so max_strain needs at least this many steps.
+    steps = params.max_strain * 100 * steps_per_percent
+    print(f"PROJECTION (not a measured run): compression to strain {params.max_strain} needs >= {steps:.0f} steps; "
+          f"at the measured {ms:.0f} ms/step that is >= {steps * ms / 3.6e6:.2f} h per cohesion, "
+          f"plus deposition {rows[0]['wall_s'] / 3600:.2f} h once. Sweeps per step grow as the sample is loaded "
+          f"(quick preset: see the curves' sweeps column).")
+    return rows
+
+
+def rate_check(cohesion):
+    """The quick preset at the chosen rate and dt, at half the rate (servo speed and ramp), and at
+    half dt, on one sample: the curves' medians at common strains."""
+    base = oedometer.preset("quick", cohesion=cohesion)
+    variants = {"base": {}, "half rate": dict(plate_speed=base.plate_speed / 2,
+                                              stress_decade_time=2 * base.stress_decade_time),
+                "half dt": dict(dt=base.dt / 2, output_every=2 * base.output_every)}
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        sample = oedometer.prepare_sample(base)
+        for name, kw in variants.items():
+            t0 = time.perf_counter()
+            summary = oedometer.run(base.replace(**kw), Path(tmp) / f"{name}.h5", sample=sample)
+            _, c = oedometer.read_curves(Path(tmp) / f"{name}.h5")
+            out[name] = c
+            print(f"  {name}: {summary['steps']} steps, {time.perf_counter() - t0:.0f} s", flush=True)
+    strains = np.linspace(0.02, min(c["strain_v"].max() for c in out.values()) * 0.95, 6)
+    print("strain   " + "  ".join(f"{s:8.3f}" for s in strains))
+    for key, scale, unit in (("stress_v_top", 1e-3, "kPa"), ("bonds_remaining", 100, "%"), ("void_ratio", 1, "")):
+        for name, c in out.items():
+            w = base.median_window
+            from grainbreak.granulometry import running_median
+
+            y = running_median(c[key], w) * scale
+            x = running_median(c["strain_v"], w)
+            print(f"{key} {unit} {name:10s} " + "  ".join(f"{np.interp(s, x, y):8.4g}" for s in strains))
+        base_y = running_median(out["base"][key], base.median_window)
+        noise = float(np.std(out["base"][key] - base_y))
+        print(f"  noise of {key} (std of raw - median, base run): {noise * scale:.4g} {unit}")
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--preset", default="paper")
+    parser.add_argument("--compression-steps", type=int, default=60)
+    parser.add_argument("--cohesion", type=float, default=1e7)
+    parser.add_argument("--check-rate", action="store_true", help="also run the quick preset's rate/dt check")
+    parser.add_argument("--max-deposition-time", type=float, default=8.0, help="s of simulated deposition at most")
+    args = parser.parse_args(argv)
+    rows = measure(args.preset, args.compression_steps, args.cohesion, max_deposition_time=args.max_deposition_time)
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    new = not RESULTS.exists()
+    with RESULTS.open("a", newline="") as f:
+        writer = csv.writer(f)
+        if new:
+            writer.writerow(["date", "preset", "row"])
+        for row in rows:
+            writer.writerow([time.strftime("%Y-%m-%dT%H:%M:%S"), args.preset, json.dumps(row)])
+    if args.check_rate:
+        rate_check(args.cohesion)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
