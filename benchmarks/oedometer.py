@@ -29,7 +29,7 @@ RESULTS = Path(__file__).parent / "results" / "intel-xeon-processor-2cpu" / "oed
 
 def timed_steps(world, steps, block=10, drive=None):
     """Steps the world in blocks; returns (median ms per step over blocks, mean sweeps, stats)."""
-    times, sweeps, unconverged = [], [], 0
+    times, sweeps, unconverged, detection, solver = [], [], 0, 0.0, 0.0
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
         for _ in range(max(1, steps // block)):
@@ -41,10 +41,15 @@ def timed_steps(world, steps, block=10, drive=None):
                 s = world.solver_stats
                 sweeps.append(s["iterations"])
                 unconverged += not s["converged"]
+                detection += s["detection_seconds"]
+                solver += s["solver_seconds"]
             times.append(1e3 * (time.perf_counter() - t0) / block)
     s = world.solver_stats
-    return float(np.median(times)), float(np.mean(sweeps)), {"contacts": s["contacts"], "bond_points": s["bond_points"],
-                                                             "unconverged": unconverged, "steps": len(sweeps)}
+    n = len(sweeps)
+    return float(np.median(times)), float(np.mean(sweeps)), {
+        "contacts": s["contacts"], "bond_points": s["bond_points"], "unconverged": unconverged, "steps": n,
+        "detection_assembly_ms_per_step": 1e3 * detection / n, "solver_ms_per_sweep": 1e3 * solver / max(1, sum(sweeps)),
+        "ns_per_row_update": 1e9 * solver / max(1, sum(sweeps)) / max(1, s["contacts"])}
 
 
 def record(rows, **row):
@@ -52,7 +57,7 @@ def record(rows, **row):
     print("  " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()), flush=True)
 
 
-def measure(preset, compression_steps, cohesion, **overrides):
+def measure(preset, compression_steps, cohesion, deposition_steps=None, **overrides):
     params = oedometer.preset(preset, cohesion=cohesion, **overrides)
     rows = []
     print(f"{preset} preset: {params.n_grains} grains, box {params.box} m (shared 2-core machine: times contended)")
@@ -61,15 +66,29 @@ def measure(preset, compression_steps, cohesion, **overrides):
     n_sub = int(made["counts"].sum())
     print(f"sample: {n_sub} subgrains, counts {made['histogram']}, generated and meshed in "
           f"{time.perf_counter() - t0:.1f} s")
-    with tempfile.TemporaryDirectory() as tmp:
-        rf = results.ResultsFile(Path(tmp) / "dep.h5", "oedometer", params)
+    if deposition_steps is None:
+        with tempfile.TemporaryDirectory() as tmp:
+            rf = results.ResultsFile(Path(tmp) / "dep.h5", "oedometer", params)
+            t0 = time.perf_counter()
+            deposited, report = oedometer.deposit(params, rf, made["meshes"], progress=True)
+            wall = time.perf_counter() - t0
+            rf.close()
+        record(rows, phase="deposition (whole run, to rest)", bodies=params.n_grains, steps=report["steps"],
+               ms_per_step=1e3 * wall / report["steps"], wall_s=wall, height_m=report["height"],
+               deepest_overlap_m=report["deepest_overlap"])
+    else:
+        # A measured part: deposition_steps steps (not necessarily at rest), then compression from there.
+        world, bodies, _ = oedometer._deposition_world(params, made["meshes"])
+        p0, q0 = world.positions[bodies].copy(), world.orientations[bodies].copy()
         t0 = time.perf_counter()
-        deposited, report = oedometer.deposit(params, rf, made["meshes"], progress=True)
+        ms, sweeps, stats = timed_steps(world, deposition_steps, block=100)
         wall = time.perf_counter() - t0
-        rf.close()
-    record(rows, phase="deposition (whole run)", bodies=params.n_grains, steps=report["steps"],
-           ms_per_step=1e3 * wall / report["steps"], wall_s=wall, height_m=report["height"],
-           deepest_overlap_m=report["deepest_overlap"])
+        deposited = oedometer._rigid_motion(world, bodies, p0, q0, made["meshes"])
+        record(rows, phase=f"deposition (first {deposition_steps} steps, {world.time:.2f} s)", bodies=params.n_grains,
+               **stats, sweeps_per_step=sweeps, ms_per_step=ms, wall_s=wall,
+               height_m=oedometer._sample_height(world, bodies),
+               kinetic_energy_J=oedometer._kinetic_energy(world, bodies),
+               rest_threshold_J=params.rest_energy * 9.81 * float(world.masses[bodies].sum()) * params.max_size)
     world, info = oedometer._compression_world(params, deposited)
     plate = info["plate"]
     area = params.box[0] * params.box[1]
@@ -86,10 +105,13 @@ def measure(preset, compression_steps, cohesion, **overrides):
            stress_top_kpa=world.reaction(plate)[2] / area / 1e3)
     # Projection: the servo moves at most at plate_speed, so max_strain needs at least this many steps.
     steps = params.max_strain * 100 * steps_per_percent
-    print(f"PROJECTION (not a measured run): compression to strain {params.max_strain} needs >= {steps:.0f} steps; "
-          f"at the measured {ms:.0f} ms/step that is >= {steps * ms / 3.6e6:.2f} h per cohesion, "
-          f"plus deposition {rows[0]['wall_s'] / 3600:.2f} h once. Sweeps per step grow as the sample is loaded "
-          f"(quick preset: see the curves' sweeps column).")
+    loaded = stats["detection_assembly_ms_per_step"] + params.max_iterations * stats["solver_ms_per_sweep"]
+    print(f"PROJECTION (not a measured run): compression to strain {params.max_strain} needs >= {steps:.0f} steps "
+          f"(servo at full speed). At the measured {ms:.0f} ms/step (unloaded, {sweeps:.1f} sweeps) that is >= "
+          f"{steps * ms / 3.6e6:.2f} h per cohesion; at the sweep limit ({params.max_iterations} sweeps, reached "
+          f"in most loaded steps of the quick preset) a step costs {stats['detection_assembly_ms_per_step']:.0f} ms "
+          f"detection and assembly + {params.max_iterations} x {stats['solver_ms_per_sweep']:.2f} ms = {loaded:.0f} ms: "
+          f"{steps * loaded / 3.6e6:.1f} h per cohesion.")
     return rows
 
 
@@ -131,8 +153,11 @@ def main(argv=None):
     parser.add_argument("--cohesion", type=float, default=1e7)
     parser.add_argument("--check-rate", action="store_true", help="also run the quick preset's rate/dt check")
     parser.add_argument("--max-deposition-time", type=float, default=8.0, help="s of simulated deposition at most")
+    parser.add_argument("--deposition-steps", type=int, default=None,
+                        help="measure only this many deposition steps, then compress the sample as it is then")
     args = parser.parse_args(argv)
-    rows = measure(args.preset, args.compression_steps, args.cohesion, max_deposition_time=args.max_deposition_time)
+    rows = measure(args.preset, args.compression_steps, args.cohesion, args.deposition_steps,
+                   max_deposition_time=args.max_deposition_time)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     new = not RESULTS.exists()
     with RESULTS.open("a", newline="") as f:

@@ -64,7 +64,7 @@ EXPERIMENT = "oedometer"
 #: Columns of the curves CSV (MODEL.md §7), in order.
 CSV_COLUMNS = ("step", "time", "strain_v", "stress_v_top", "stress_v_bottom", "void_ratio", "bonds_remaining",
                "fragments", "breakage_ratio", "breakage_ratio_fractal", "displacement", "height",
-               "stress_applied", "sweeps", "unconverged", "contacts", "bond_points")
+               "stress_applied", "sweeps", "unconverged", "solver_error", "contacts", "bond_points")
 #: Curves smoothed by the running median (the paper's "median values"), stored beside the raw ones.
 SMOOTHED = ("strain_v", "stress_v_top", "stress_v_bottom", "void_ratio", "bonds_remaining", "breakage_ratio",
             "breakage_ratio_fractal")
@@ -94,7 +94,7 @@ class OedometerParameters:
     ``plate_density`` 2600 kg/m^3; ``max_strain`` 0.4 and ``max_stress`` 1e8 Pa (stop at whichever
     comes first); ``dt`` 1e-3 s (plate travel per step <= 20 um, 1/20 of the default alert
     distance); ``tolerance`` 1e-3 and ``max_iterations`` 300 (NLGS, MODEL.md §6; a step that
-    reaches the limit is kept and counted in the ``unconverged`` column); ``breaking``: the
+    reaches the limit is kept and counted in the ``unconverged`` column, its error in ``solver_error``); ``breaking``: the
     World's breaking rule (None: the World's default).
     Output: a row every ``output_every`` steps; GSD snapshot every ``gsd_every`` rows; VTK frame
     every ``vtk_every`` rows (default 50; 0: none; written by the command line beside the file); checkpoint every ``checkpoint_every`` steps; running median
@@ -681,7 +681,7 @@ def _compress(params, rf, meshes, loop, state, progress, vtk_dir, path):
     stress_top = 0.0
     with _Quiet():
         while not done:
-            top = bottom = sweeps = 0.0
+            top = bottom = sweeps = error = 0.0
             unconverged = 0
             for _ in range(params.output_every):
                 _drive_plate(world, params, plate, loop["stress_last"])
@@ -690,6 +690,7 @@ def _compress(params, rf, meshes, loop, state, progress, vtk_dir, path):
                 s = world.solver_stats
                 sweeps += s["iterations"]
                 unconverged += not s["converged"]
+                error = max(error, s["error"])
                 top += world.reaction(plate)[2]
                 bottom -= world.reaction(floor)[2]
             n = params.output_every
@@ -708,7 +709,7 @@ def _compress(params, rf, meshes, loop, state, progress, vtk_dir, path):
                        bonds_remaining=intact / n_points if n_points else 1.0, fragments=count, breakage_ratio=br,
                        breakage_ratio_fractal=brf, displacement=plate_z0 - z, height=height,
                        stress_applied=applied_stress(params, world.time) if params.control == "stress"
-                       else math.nan, sweeps=sweeps / n, unconverged=unconverged, contacts=s["contacts"],
+                       else math.nan, sweeps=sweeps / n, unconverged=unconverged, solver_error=error, contacts=s["contacts"],
                        bond_points=s["bond_points"])
             if intact > loop["intact"]:
                 raise RuntimeError(f"oedometer: intact bond points grew from {loop['intact']} to {intact}")
