@@ -120,7 +120,7 @@ def add_oedometer_parsers(sub):
             oed.add_argument(flag, type=type(value[0]), nargs=2, default=None, help=meaning)
         elif f.name == "control":
             oed.add_argument(flag, choices=("strain", "stress"), default=None, help=meaning)
-        elif f.name == "breaking" or f.name == "fractal_dimension":
+        elif f.name in ("breaking", "fractal_dimension", "young_modulus"):
             oed.add_argument(flag, type=str if f.name == "breaking" else float, default=None, help=meaning)
         else:
             oed.add_argument(flag, type=type(value), default=None, help=meaning)

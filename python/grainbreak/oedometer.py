@@ -95,7 +95,8 @@ class OedometerParameters:
     comes first); ``dt`` 1e-3 s (plate travel per step <= 20 um, 1/20 of the default alert
     distance); ``tolerance`` 1e-3 and ``max_iterations`` 300 (NLGS, MODEL.md §6; a step that
     reaches the limit is kept and counted in the ``unconverged`` column, its error in ``solver_error``); ``breaking``: the
-    World's breaking rule (None: the World's default).
+    World's breaking rule (None: the World's default); ``young_modulus`` (Pa): elastic-brittle bonds
+    (World.add_grain; None: rigid bonds, the paper's model).
     Output: a row every ``output_every`` steps; GSD snapshot every ``gsd_every`` rows; VTK frame
     every ``vtk_every`` rows (default 50; 0: none; written by the command line beside the file); checkpoint every ``checkpoint_every`` steps; running median
     over ``median_window`` rows; ``fractal_dimension`` D of Einav's fractal final state (the extra
@@ -137,6 +138,7 @@ class OedometerParameters:
     tolerance: float = 1e-3
     max_iterations: int = 300
     breaking: str | None = None
+    young_modulus: float | None = None
     output_every: int = 10
     gsd_every: int = 10
     vtk_every: int = 50
@@ -199,6 +201,9 @@ class OedometerParameters:
                     or lo_hi[0] < 1:
                 raise ValueError(f"oedometer parameter {name} must be (low, high) integers with 1 <= low <= high, "
                                  f"got {lo_hi!r}")
+        if self.young_modulus is not None and not (math.isfinite(self.young_modulus) and self.young_modulus > 0):
+            raise ValueError(f"oedometer parameter young_modulus must be a finite number > 0 or None, "
+                             f"got {self.young_modulus!r}")
         if self.fractal_dimension is not None and not (0 < self.fractal_dimension < 3):
             raise ValueError(f"oedometer parameter fractal_dimension must be in (0, 3) or None, "
                              f"got {self.fractal_dimension!r}")
@@ -374,7 +379,8 @@ def _compression_world(params, meshes):
     # A hair narrower than the box, so that it never rubs on the walls.
     plate = world.add_box((0.0, 0.0, top + 0.5 * t), (0.5 * lx * (1 - 1e-4), 0.5 * ly * (1 - 1e-4), 0.5 * t),
                           density=params.plate_density, material="plate")
-    grains = [world.add_grain(m, params.density, params.cohesion, material="grain")[1] for m in meshes]
+    grains = [world.add_grain(m, params.density, params.cohesion, material="grain",
+                              young_modulus=params.young_modulus)[1] for m in meshes]
     subgrains = np.concatenate(grains)
     return world, {"floor": walls[0], "walls": walls, "plate": plate, "subgrains": subgrains, "top": top,
                    "grain_of": np.repeat(np.arange(len(grains)), [len(g) for g in grains])}
@@ -838,6 +844,7 @@ HELP = {
     "tolerance": "NLGS tolerance (MODEL.md §6)",
     "max_iterations": "NLGS sweep limit per step",
     "breaking": "bond breaking rule of the World (default: the World's)",
+    "young_modulus": "Young's modulus of elastic-brittle bonds, Pa (default: rigid bonds, the paper's model)",
     "output_every": "steps per output row (stresses are averaged over it)",
     "gsd_every": "output rows per grain size distribution snapshot",
     "vtk_every": "output rows per VTK frame (0: none)",
