@@ -98,6 +98,18 @@ class World:
         """
         The last step's problem u = W r + q over its points (bond points first, then contacts()'s), with its solution, as arrays: W in CSR (row_ptr, col_index, values; 3 rows per point, (n, t1, t2)), q, mu, r, u; bond points in shifted variables r~_n = r_n + shift (shift = c_n S h, 0 on contact points), q~ = q - W shift e_n, mu = c_t / c_n; body_a, body_b and basis (rows n, t1, t2, world) per point: r acts as +basis^T r on body_b and its opposite on body_a.
         """
+    def state(self) -> dict:
+        """
+        The whole mutable state as a dict of numpy arrays (checkpoints): per body (#B rows) position, orientation (w, x, y, z), velocity, angular_velocity, imposed (#B by 6 bool), imposed_value, force, torque; per bond cohesion_n, cohesion_t; per bond point (the order of bonds()) bond_intact, bond_status, bond_impulse; the warm-start table warm_pair, warm_feature, warm_impulse; time, step_count, tolerance, max_iterations. restore() takes it back.
+        """
+    def restore(self, state: dict) -> None:
+        """
+        Restores a state() taken from a World built the same way (same bodies and bonds in the same order): stepping on is then bit-identical. ValueError names a missing or misshapen entry.
+        """
+    def set_bond_cohesion(self, bond: typing.SupportsInt | typing.SupportsIndex, cohesion_n: typing.SupportsFloat | typing.SupportsIndex, cohesion_t: typing.SupportsFloat | typing.SupportsIndex = -1.0) -> None:
+        """
+        Sets a bond's strengths (Pa; cohesion_t < 0: equal to cohesion_n).
+        """
     def step(self, n: typing.SupportsInt | typing.SupportsIndex = 1) -> None:
         """
         Advance n steps. A step that does not converge raises a ConvergenceWarning.
