@@ -172,9 +172,6 @@ def test_deposition_ends_at_rest_without_deep_overlap(tiny_run):
     assert attrs["weight_check_broken"] >= 0 and attrs["bond_points"] > 0
 
 
-@pytest.mark.xfail(reason="engine defect measured in docs/design.md (Oedometer): sliding single-point contacts "
-                          "interpenetrate during deposition (0.7-9 mm measured on the tiny and quick samples)",
-                   strict=False)
 def test_deposition_overlap_below_the_stated_bound(tiny_run):
     # Stated bound (docs/design.md, Oedometer): the deepest overlap after deposition is below
     # 2.5 % of the grain size (1 mm for 4 cm grains).

@@ -465,7 +465,11 @@ void bind_world(py::module_& m) {
             for (size_t k = 0; k < impulse.size(); ++k) bond_impulse.row(k) = impulse[k].transpose();
             const World::WarmStartTable warm = w.warm_start();
             RowMatrixX3d warm_impulse(warm.impulse.size(), 3);
-            for (size_t k = 0; k < warm.impulse.size(); ++k) warm_impulse.row(k) = warm.impulse[k].transpose();
+            RowMatrixX3d warm_point(warm.point.size(), 3);
+            for (size_t k = 0; k < warm.impulse.size(); ++k) {
+              warm_impulse.row(k) = warm.impulse[k].transpose();
+              warm_point.row(k) = warm.point[k].transpose();
+            }
             py::dict d;
             d["position"] = position;
             d["orientation"] = orientation;
@@ -483,6 +487,7 @@ void bind_world(py::module_& m) {
             d["warm_pair"] = py::array_t<uint64_t>(warm.pair.size(), warm.pair.data());
             d["warm_feature"] = py::array_t<uint64_t>(warm.feature.size(), warm.feature.data());
             d["warm_impulse"] = warm_impulse;
+            d["warm_point"] = warm_point;
             d["time"] = w.time();
             d["step_count"] = w.step_count();
             d["tolerance"] = w.settings().solver.tolerance;
@@ -493,7 +498,7 @@ void bind_world(py::module_& m) {
           "orientation (w, x, y, z), velocity, angular_velocity, imposed (#B by 6 bool), imposed_value, "
           "force, torque; per bond cohesion_n, cohesion_t; per bond point (the order of bonds()) "
           "bond_intact, bond_status, bond_impulse; the warm-start table warm_pair, warm_feature, "
-          "warm_impulse; time, step_count, tolerance, max_iterations. restore() takes it back.")
+          "warm_impulse, warm_point; time, step_count, tolerance, max_iterations. restore() takes it back.")
       .def(
           "restore",
           [](World& w, const py::dict& d) {
@@ -525,7 +530,11 @@ void bind_world(py::module_& m) {
             warm.pair = get("warm_pair").cast<std::vector<uint64_t>>();
             warm.feature = get("warm_feature").cast<std::vector<uint64_t>>();
             const auto warm_impulse = rows("warm_impulse", 3, Eigen::Index(warm.pair.size()));
-            for (Eigen::Index k = 0; k < warm_impulse.rows(); ++k) warm.impulse.push_back(warm_impulse.row(k).transpose());
+            const auto warm_point = rows("warm_point", 3, Eigen::Index(warm.pair.size()));
+            for (Eigen::Index k = 0; k < warm_impulse.rows(); ++k) {
+              warm.impulse.push_back(warm_impulse.row(k).transpose());
+              warm.point.push_back(warm_point.row(k).transpose());
+            }
             for (int i = 0; i < n; ++i) {
               BodyState s;
               BodyDrive dr;

@@ -627,17 +627,19 @@ World::WarmStartTable World::warm_start() const {
     t.pair.push_back(e.pair);
     t.feature.push_back(e.feature);
     t.impulse.push_back(e.impulse);
+    t.point.push_back(e.point);
   }
   return t;
 }
 
 void World::restore_warm_start(const WarmStartTable& t) {
-  if (t.feature.size() != t.pair.size() || t.impulse.size() != t.pair.size())
-    throw InputError("restore_warm_start: pair, feature and impulse differ in length");
+  if (t.feature.size() != t.pair.size() || t.impulse.size() != t.pair.size() || t.point.size() != t.pair.size())
+    throw InputError("restore_warm_start: pair, feature, impulse and point differ in length");
   std::vector<WarmEntry> warm(t.pair.size());
   for (size_t k = 0; k < warm.size(); ++k) {
     require_finite(t.impulse[k], "restore_warm_start: impulse " + std::to_string(k));
-    warm[k] = WarmEntry{t.pair[k], t.feature[k], t.impulse[k]};
+    require_finite(t.point[k], "restore_warm_start: point " + std::to_string(k));
+    warm[k] = WarmEntry{t.pair[k], t.feature[k], t.impulse[k], t.point[k], false};
     if (k > 0 && (warm[k].pair < warm[k - 1].pair || (warm[k].pair == warm[k - 1].pair && warm[k].feature < warm[k - 1].feature)))
       throw InputError("restore_warm_start: entries are not sorted by (pair, feature) at " + std::to_string(k));
   }

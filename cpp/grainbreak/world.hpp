@@ -180,6 +180,7 @@ class World {
   struct WarmStartTable {
     std::vector<uint64_t> pair, feature;  // sorted by (pair, feature), as a step leaves them
     std::vector<Vec3> impulse;            // world impulses, N s
+    std::vector<Vec3> point;              // world positions (the warm start's nearest-point fallback), m
   };
   WarmStartTable warm_start() const;
   void restore_warm_start(const WarmStartTable& table);

@@ -100,7 +100,7 @@ class World:
         """
     def state(self) -> dict:
         """
-        The whole mutable state as a dict of numpy arrays (checkpoints): per body (#B rows) position, orientation (w, x, y, z), velocity, angular_velocity, imposed (#B by 6 bool), imposed_value, force, torque; per bond cohesion_n, cohesion_t; per bond point (the order of bonds()) bond_intact, bond_status, bond_impulse; the warm-start table warm_pair, warm_feature, warm_impulse; time, step_count, tolerance, max_iterations. restore() takes it back.
+        The whole mutable state as a dict of numpy arrays (checkpoints): per body (#B rows) position, orientation (w, x, y, z), velocity, angular_velocity, imposed (#B by 6 bool), imposed_value, force, torque; per bond cohesion_n, cohesion_t; per bond point (the order of bonds()) bond_intact, bond_status, bond_impulse; the warm-start table warm_pair, warm_feature, warm_impulse, warm_point; time, step_count, tolerance, max_iterations. restore() takes it back.
         """
     def restore(self, state: dict) -> None:
         """
