@@ -61,7 +61,7 @@ from ._core import ConvergenceWarning
 from .grains import diameter as _diameter
 
 __all__ = ["CrushResult", "crush", "default_load_rate", "rest_on_stable_face", "CrushingStudy", "StudyTable",
-           "study", "run_study", "read_grains", "PRESETS", "PAPER_VALUES", "LMGC90_MEDIANS", "RATE_COEFFICIENT",
+           "study", "run_study", "read_grains", "read_table", "plot_figure", "PRESETS", "PAPER_VALUES", "LMGC90_MEDIANS", "RATE_COEFFICIENT",
            "LMGC90_RATE_COEFFICIENT", "DEFAULT_TOLERANCE", "PLATE_DENSITY", "MAX_LOAD_FACTOR", "QUASI_STATIC_FALL"]
 
 #: LMGC90's load rate in issue #8: 0.015 x c N/s (c in Pa), i.e. m^2/s, for the 4 cm grains.
@@ -625,7 +625,8 @@ def plot_figure(table, path, title=None):
         ax.scatter(kpa[c], runs["held_load"][c], s=22, marker="^", facecolors="none", edgecolors="tab:red",
                    label="censored: load held, no split", zorder=2)
     mean, std = s["mean"], np.nan_to_num(s["std"])
-    lower = np.minimum(std, 0.999 * mean)  # log axes: the bar stops above zero
+    # Log axes: where mean - std <= 0 the lower bar stops at the weakest run instead.
+    lower = np.where(mean - std > 0, std, mean - s["min"])
     ax.errorbar(s["cohesion"] / 1e3, mean, yerr=[lower, std], fmt="o-", color="tab:blue", capsize=4,
                 label="grainbreak: mean ± std", zorder=3)
     ax.plot(s["cohesion"] / 1e3, s["median"], "s--", color="tab:blue", mfc="none", label="grainbreak: median", zorder=3)
@@ -639,12 +640,27 @@ def plot_figure(table, path, title=None):
     ax.set_ylabel("breakage force (N)")
     p = table.parameters
     n = len(np.unique(runs["grain"]))
-    ax.set_title(title or f"Single-grain crushing: {n} grains per cohesion (rule {p.breaking})", fontsize=10)
+    bonds = "rigid bonds" if p.young_modulus is None else f"elastic bonds E = {p.young_modulus:g} Pa"
+    tolerance = DEFAULT_TOLERANCE if p.tolerance is None else p.tolerance
+    ax.set_title(title or f"Single-grain crushing: {n} grains per cohesion, {bonds}, {p.breaking} rule, "
+                 f"tolerance {tolerance:g}", fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)
+
+
+def read_table(path):
+    """The StudyTable of a crushing results file (the runs that finished, in table order)."""
+    from .results import open_results, read_parameters, read_series
+
+    with open_results(path, "crushing") as h5:
+        parameters = CrushingStudy(**{k: tuple(v) if isinstance(v, list) else v for k, v in read_parameters(h5).items()})
+        runs = read_series(h5, "runs")
+    order = np.lexsort((runs["grain"], runs["cohesion"]))
+    runs = {k: np.asarray(runs[k])[order] for k in _RUN_COLUMNS}
+    return StudyTable(runs=runs, summary=summarize(runs), parameters=parameters)
 
 
 def read_grains(path):
