@@ -151,6 +151,8 @@ def test_bad_input_is_named(grains, tmp_path):
     for bad in (-1.0, math.inf, math.nan):
         with pytest.raises(ValueError, match="load_rate"):
             crushing.crush(mesh, 1e5, bad)
+    with pytest.raises(ValueError, match="young_modulus"):
+        crushing.crush(mesh, 1e5, young_modulus=-1.0)
     with pytest.raises(ValueError, match="rate_coefficient"):
         crushing.CrushingStudy(rate_coefficient=-1.0)
     with pytest.raises(ValueError, match="cohesion -1"):

@@ -31,9 +31,11 @@ carried) but are flagged, counted in the study's table and drawn apart in the fi
 **Censored runs.** A grain that has not split after ``max_steps`` is censored: ``force`` is NaN,
 ``censored`` True, and ``held_load`` is the largest load it carried. It is never a breakage force.
 
-**Defaults**, from the measurements of benchmarks/crushing_robustness.py (docs/design.md,
-Crushing): the load rate is RATE_COEFFICIENT x c x (d / 4 cm)^2 (N/s; c in Pa), tolerance
-DEFAULT_TOLERANCE; max_steps lets the load reach MAX_LOAD_FACTOR x c d^2 (plus the grain's weight).
+**Defaults** (docs/design.md, Crushing, says why and what is measured): load rate
+RATE_COEFFICIENT x c x (d / 4 cm)^2 N/s with c in Pa, i.e. LMGC90's 0.015 c N/s for the paper's
+4 cm grains; tolerance DEFAULT_TOLERANCE = 1e-6 (at 1e-4 the rigid-bond result is not converged,
+issue #8 and benchmarks/crushing_robustness.py); plate density PLATE_DENSITY; max_steps lets the
+load reach MAX_LOAD_FACTOR x c d^2 plus the grain's weight.
 
 **Study** (:class:`CrushingStudy`, :func:`study`, :func:`run_study`; CLI ``grainbreak crush``): grains
 of the paper's generator meshed with gmsh in the calling process (gmsh meshes depend on the
