@@ -76,7 +76,10 @@ def main(argv=None):
     parser.add_argument("--meshes", help="results.h5 of an earlier crush run: crush its meshes")
     parser.add_argument("--workers", type=int, default=None, help="processes (default: every core)")
     parser.add_argument("--out", default=str(DEFAULT_OUT), help="output folder")
+    parser.add_argument("--plot-only", action="store_true", help="redraw the PNG from the CSV in --out")
     args = parser.parse_args(argv)
+    if args.plot_only:
+        return plot(Path(args.out) / "crushing_robustness.csv", Path(args.out) / "crushing_robustness.png")
     cohesions = tuple(1e3 * float(c) for c in args.cohesions.split(","))
     names = args.settings.split(",")
     for name in names:
@@ -117,25 +120,29 @@ def main(argv=None):
                                  int(table.runs["sweeps"][sel].sum())])
         print(f"{name:>14}: medians {np.array2string(table.summary['median'], precision=4)} N, "
               f"split {table.summary['n_split'].tolist()}, {times[name][0]:.1f} CPU s, {wall:.1f} s wall", flush=True)
-        plot(tables, times, out / "crushing_robustness.png")
+        plot(path, out / "crushing_robustness.png")
     print(f"wrote {path} and crushing_robustness.png")
 
 
-def plot(tables, times, path):
+def plot(csv_path, path):
+    """The figure from the CSV: medians per cohesion for each setting; CPU seconds against the
+    median (over cohesions) of |per-grain force ratio - 1| to the reference setting."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    with open(csv_path) as f:
+        rows = list(csv.DictReader(f))
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.5))
-    for name, table in tables.items():
-        s = table.summary
-        left.plot(s["cohesion"] / 1e3, s["median"], "o-", label=name, lw=2 if name in ("baseline", "elastic") else 1)
-        reference = tables.get(reference_of(name))
-        if reference is not None:
-            change = 100 * np.expm1(np.nanmedian(np.abs(np.log(s["median"] / reference.summary["median"]))))
-            right.scatter(times[name][0], change)
-            right.annotate(name, (times[name][0], change), fontsize=7)
+    for name in dict.fromkeys(r["setting"] for r in rows):
+        mine = [r for r in rows if r["setting"] == name]
+        c = np.array([float(r["cohesion"]) for r in mine])
+        left.plot(c / 1e3, [float(r["median"]) for r in mine], "o-", label=name,
+                  lw=2 if name in ("baseline", "elastic") else 1)
+        change = 100 * np.nanmedian([abs(float(r["per_grain_median_ratio"]) - 1) for r in mine])
+        right.scatter(float(mine[0]["cpu_seconds"]), change)
+        right.annotate(name, (float(mine[0]["cpu_seconds"]), change), fontsize=7)
     lm = np.array(sorted(crushing.LMGC90_MEDIANS.items()))
     left.plot(lm[:, 0] / 1e3, lm[:, 1], "kD:", mfc="none", label="LMGC90, issue #8")
     left.set_xscale("log")
@@ -145,7 +152,7 @@ def plot(tables, times, path):
     left.legend(fontsize=7)
     left.grid(True, which="both", alpha=0.3)
     right.set_xlabel("CPU seconds of the study")
-    right.set_ylabel("median |change| of the medians (%)\n(vs baseline; elastic_* vs elastic)")
+    right.set_ylabel("median |per-grain force ratio - 1| (%)\n(vs baseline; elastic_* vs elastic)")
     right.grid(True, alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
