@@ -107,7 +107,8 @@ def add_crush_parser(sub):
         description="Crushes grains of the paper's generator between two plates at several cohesions and writes "
                     "results.h5 (every parameter, the grains' meshes, each run and its force-displacement trace), "
                     "runs.csv, summary.csv and fig3.png into the output folder. Presets: paper (15 grains, "
-                    "1 ... 1e4 kPa, the paper's Fig. 3) and quick (3 grains, 10 and 1000 kPa, under a minute).")
+                    "1 ... 1e4 kPa, the paper's Fig. 3) and quick (3 grains of elongation 1.5 at 10 and 1000 kPa, "
+                    "tolerance 1e-4, 4 x the load rate: a smoke test, under a minute).")
     crush.add_argument("--preset", default="paper", help="paper or quick (default paper); the options below override it")
     crush.add_argument("--out", default="out/crush", help="output folder (default out/crush)")
     crush.add_argument("--grains", type=int, help=f"number of grains per cohesion (paper: {d.n_grains})")

@@ -69,6 +69,8 @@ __all__ = ["CrushResult", "crush", "default_load_rate", "rest_on_stable_face", "
 #: LMGC90's load rate in issue #8: 0.015 x c N/s (c in Pa), i.e. m^2/s, for the 4 cm grains.
 LMGC90_RATE_COEFFICIENT = 0.015
 #: Default load rate: RATE_COEFFICIENT x c x (d / REFERENCE_SIZE)^2 N/s (c in Pa, d the grain's diameter).
+#: Halving it moves each grain's force by a per-grain median of -11 / -17 / +6 % at 10 / 100 /
+#: 1000 kPa with rigid bonds (5 grains; docs/design.md, Crushing): not yet the <= 10 % sought.
 RATE_COEFFICIENT = 0.015
 REFERENCE_SIZE = 0.04
 #: Default density of the upper plate (kg/m^3): a 12 x 12 x 2 cm plate of 2.9 g, about one subgrain's
@@ -505,7 +507,8 @@ def study(grains, cohesions, parameters=None, *, workers=None, output=None, prog
     grains: a list of TetMesh (crushed where they are; CrushingStudy.grains() makes and places the
     paper's). cohesions: Pa. parameters: a CrushingStudy for the protocol's settings (its grain and
     cohesion fields are recorded, not used; default CrushingStudy()). workers: processes (default:
-    every core; 1 runs in this process). output: a folder for results.h5, runs.csv (both written as
+    every core; 1 runs in this process; the workers are spawned, so a script that calls study
+    with workers > 1 needs the ``if __name__ == "__main__":`` guard). output: a folder for results.h5, runs.csv (both written as
     runs finish), summary.csv and fig3.png, or None. progress: a tqdm bar with ETA.
     """
     parameters = CrushingStudy() if parameters is None else parameters
