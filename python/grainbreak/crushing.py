@@ -31,9 +31,11 @@ carried) but are flagged, counted in the study's table and drawn apart in the fi
 **Censored runs.** A grain that has not split after ``max_steps`` is censored: ``force`` is NaN,
 ``censored`` True, and ``held_load`` is the largest load it carried. It is never a breakage force.
 
-**Defaults**, from the measurements of benchmarks/crushing_robustness.py (docs/design.md,
-Crushing): the load rate is RATE_COEFFICIENT x c x (d / 4 cm)^2 (N/s; c in Pa), tolerance
-DEFAULT_TOLERANCE; max_steps lets the load reach MAX_LOAD_FACTOR x c d^2 (plus the grain's weight).
+**Defaults** (docs/design.md, Crushing, says why and what is measured): load rate
+RATE_COEFFICIENT x c x (d / 4 cm)^2 N/s with c in Pa, i.e. LMGC90's 0.015 c N/s for the paper's
+4 cm grains; tolerance DEFAULT_TOLERANCE = 1e-6 (at 1e-4 the rigid-bond result is not converged,
+issue #8 and benchmarks/crushing_robustness.py); plate density PLATE_DENSITY; max_steps lets the
+load reach MAX_LOAD_FACTOR x c d^2 plus the grain's weight.
 
 **Study** (:class:`CrushingStudy`, :func:`study`, :func:`run_study`; CLI ``grainbreak crush``): grains
 of the paper's generator meshed with gmsh in the calling process (gmsh meshes depend on the
@@ -61,12 +63,14 @@ from ._core import ConvergenceWarning
 from .grains import diameter as _diameter
 
 __all__ = ["CrushResult", "crush", "default_load_rate", "rest_on_stable_face", "CrushingStudy", "StudyTable",
-           "study", "run_study", "read_grains", "PRESETS", "PAPER_VALUES", "LMGC90_MEDIANS", "RATE_COEFFICIENT",
+           "study", "run_study", "read_grains", "read_table", "plot_figure", "PRESETS", "PAPER_VALUES", "LMGC90_MEDIANS", "RATE_COEFFICIENT",
            "LMGC90_RATE_COEFFICIENT", "DEFAULT_TOLERANCE", "PLATE_DENSITY", "MAX_LOAD_FACTOR", "QUASI_STATIC_FALL"]
 
 #: LMGC90's load rate in issue #8: 0.015 x c N/s (c in Pa), i.e. m^2/s, for the 4 cm grains.
 LMGC90_RATE_COEFFICIENT = 0.015
 #: Default load rate: RATE_COEFFICIENT x c x (d / REFERENCE_SIZE)^2 N/s (c in Pa, d the grain's diameter).
+#: Halving it moves each grain's force by a per-grain median of -11 / -17 / +6 % at 10 / 100 /
+#: 1000 kPa with rigid bonds (5 grains; docs/design.md, Crushing): not yet the <= 10 % sought.
 RATE_COEFFICIENT = 0.015
 REFERENCE_SIZE = 0.04
 #: Default density of the upper plate (kg/m^3): a 12 x 12 x 2 cm plate of 2.9 g, about one subgrain's
@@ -503,7 +507,8 @@ def study(grains, cohesions, parameters=None, *, workers=None, output=None, prog
     grains: a list of TetMesh (crushed where they are; CrushingStudy.grains() makes and places the
     paper's). cohesions: Pa. parameters: a CrushingStudy for the protocol's settings (its grain and
     cohesion fields are recorded, not used; default CrushingStudy()). workers: processes (default:
-    every core; 1 runs in this process). output: a folder for results.h5, runs.csv (both written as
+    every core; 1 runs in this process; the workers are spawned, so a script that calls study
+    with workers > 1 needs the ``if __name__ == "__main__":`` guard). output: a folder for results.h5, runs.csv (both written as
     runs finish), summary.csv and fig3.png, or None. progress: a tqdm bar with ETA.
     """
     parameters = CrushingStudy() if parameters is None else parameters
@@ -625,7 +630,8 @@ def plot_figure(table, path, title=None):
         ax.scatter(kpa[c], runs["held_load"][c], s=22, marker="^", facecolors="none", edgecolors="tab:red",
                    label="censored: load held, no split", zorder=2)
     mean, std = s["mean"], np.nan_to_num(s["std"])
-    lower = np.minimum(std, 0.999 * mean)  # log axes: the bar stops above zero
+    # Log axes: where mean - std <= 0 the lower bar stops at the weakest run instead.
+    lower = np.where(mean - std > 0, std, mean - s["min"])
     ax.errorbar(s["cohesion"] / 1e3, mean, yerr=[lower, std], fmt="o-", color="tab:blue", capsize=4,
                 label="grainbreak: mean ± std", zorder=3)
     ax.plot(s["cohesion"] / 1e3, s["median"], "s--", color="tab:blue", mfc="none", label="grainbreak: median", zorder=3)
@@ -639,12 +645,27 @@ def plot_figure(table, path, title=None):
     ax.set_ylabel("breakage force (N)")
     p = table.parameters
     n = len(np.unique(runs["grain"]))
-    ax.set_title(title or f"Single-grain crushing: {n} grains per cohesion (rule {p.breaking})", fontsize=10)
+    bonds = "rigid bonds" if p.young_modulus is None else f"elastic bonds E = {p.young_modulus:g} Pa"
+    tolerance = DEFAULT_TOLERANCE if p.tolerance is None else p.tolerance
+    ax.set_title(title or f"Single-grain crushing: {n} grains per cohesion, {bonds}, {p.breaking} rule, "
+                 f"tolerance {tolerance:g}", fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)
+
+
+def read_table(path):
+    """The StudyTable of a crushing results file (the runs that finished, in table order)."""
+    from .results import open_results, read_parameters, read_series
+
+    with open_results(path, "crushing") as h5:
+        parameters = CrushingStudy(**{k: tuple(v) if isinstance(v, list) else v for k, v in read_parameters(h5).items()})
+        runs = read_series(h5, "runs")
+    order = np.lexsort((runs["grain"], runs["cohesion"]))
+    runs = {k: np.asarray(runs[k])[order] for k in _RUN_COLUMNS}
+    return StudyTable(runs=runs, summary=summarize(runs), parameters=parameters)
 
 
 def read_grains(path):
