@@ -1,4 +1,4 @@
-"""Command line: ``grainbreak demo`` (and ``python -m grainbreak demo``)."""
+"""Command line: ``grainbreak demo``, ``grainbreak study`` ... (and ``python -m grainbreak ...``)."""
 from __future__ import annotations
 
 import argparse
@@ -89,6 +89,58 @@ def run_impact(out_dir="out/impact", cohesions=(1e4, 1e5, 1e6), speed=2.0, durat
     print(f"VTK series in {out_dir}/ (impact_c*_bodies.pvd: colour by 'fragment'; *_bonds.pvd: 'intact', 'force')")
 
 
+STUDY_HELP = """Run a parameter study: a grid of parameters x seeds, each run an independent run of an
+experiment, on a local process pool (default: all cores) or an existing Dask cluster
+(--scheduler). Running it again skips the runs done and retries the failed ones; --report
+rebuilds the table and figures from the run files without running anything.
+
+Study file keys (TOML; see examples/size_effect.toml):
+  experiment  (required) an experiment name: {experiments}; or "module:function"
+  name        the study's name (default: the file's name without .toml)
+  output      the study folder (default out/<name>), relative to the current folder
+  seeds       a list of ints, or {{ start = 0, count = N }} (default [0]); the parameter "seed"
+  reports     reports to build from the table: {reports} (default: the experiment's)
+  [fixed]     parameter = value, the same for every run
+  [grid]      parameter = [values]: runs are the Cartesian product (first key slowest), x seeds
+
+The study folder gets runs/<id>.h5 (one per run, id = hash of the experiment, parameters and
+package version), table.csv (and table.parquet with pyarrow), timings.csv, failures.txt, the
+reports' tables and figures, and a copy of the study file."""
+
+
+def add_study_parser(sub):
+    from . import study
+
+    exps = ", ".join(f"{name} ({e.description})" for name, e in sorted(study.EXPERIMENTS.items()))
+    parser = sub.add_parser("study", help="run a parameter study (study file, local pool or Dask cluster)",
+                            description=STUDY_HELP.format(experiments=exps, reports=", ".join(sorted(study.REPORTS))),
+                            formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("study_file", metavar="STUDY.toml", help="the study file")
+    parser.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                        help="a running Dask scheduler (e.g. tcp://host:8786); default: a local process pool")
+    parser.add_argument("--workers", type=int, default=None, metavar="N",
+                        help="local pool processes (default: all cores); ignored with --scheduler")
+    parser.add_argument("--report", action="store_true",
+                        help="only rebuild the table, failures and figures from the run files")
+    parser.add_argument("--output", default=None, metavar="FOLDER", help="the study folder (overrides the file's)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return parser
+
+
+def run_study_command(args, parser):
+    from . import study
+
+    try:
+        if args.report:
+            outcome = study.report(args.study_file, output=args.output)
+        else:
+            outcome = study.run(args.study_file, scheduler=args.scheduler, workers=args.workers,
+                                output=args.output, progress=not args.no_progress)
+    except ValueError as exc:
+        parser.exit(2, f"grainbreak study: error: {exc}\n")
+    return 1 if outcome["failures"] else 0
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="grainbreak", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -99,7 +151,10 @@ def main(argv=None):
     impact = sub.add_parser("impact", help="breakable grains dropped on a plate, for three cohesions")
     impact.add_argument("--out", default="out/impact", help="output folder (default out/impact)")
     impact.add_argument("--speed", type=float, default=2.0, help="impact speed in m/s (default 2)")
+    add_study_parser(sub)
     args = parser.parse_args(argv)
+    if args.command == "study":
+        return run_study_command(args, parser)
     if args.command == "demo":
         run_demo(out_dir=args.out, duration=args.duration, seed=args.seed)
     elif args.command == "impact":

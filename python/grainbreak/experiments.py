@@ -1,0 +1,165 @@
+"""The experiments a study (grainbreak.study) can run (registered there by name).
+
+- ``crushing``: one grain of the paper's generator crushed between two plates (paper §3): its
+  breakage force, or the load it held when it did not split (censored).
+- ``weibull_strength``: a synthetic crushing with a known answer (Weibull strengths with a
+  power-law size effect, no simulation): for tests, demos and checking a study's analysis.
+
+Each is a function ``params dict -> result dict`` with documented parameter defaults
+(CRUSHING_DEFAULTS, WEIBULL_STRENGTH_DEFAULTS). Result keys shared by strength experiments, read
+by the size_effect report: ``size`` (m, the grain's largest dimension as generated), ``force``
+(N, the breakage force; NaN when censored), ``censored`` (bool), ``held`` (N, the force reached:
+the breakage force, or for a censored grain the largest load it survived).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["crushing_run", "weibull_strength", "CRUSHING_DEFAULTS", "WEIBULL_STRENGTH_DEFAULTS"]
+
+# Parameters of the crushing experiment and their defaults (units in the comments).
+CRUSHING_DEFAULTS = {
+    "size": 0.04,              # m, the grain's largest dimension (generator's max_size)
+    "elongation": 1.0,         # r_max / r_min of the generator
+    "n_half_planes": 5,        # generator's N_hp (paper §2: 5 half-planes of 2 vertices)
+    "n_per_half_plane": 2,     # generator's N_v
+    "n_subgrains": 12,         # target subgrain count (gmsh gives the closest it can) ...
+    "subgrain_volume": None,   # m^3: ... or subgrains of this mean volume: the target count is the
+                               # grain's volume / subgrain_volume (more subgrains in larger grains)
+    "cohesion": 1e5,           # Pa, c_n = c_t
+    "load_rate": None,         # N/s, None: crushing's default
+    "dt": 2e-5,                # s
+    "density": 2700.0,         # kg/m^3
+    "friction": 0.5,           # Coulomb coefficient of every pair
+    "tolerance": None,         # NLGS tolerance, None: crushing's default
+    "max_steps": None,         # steps before a grain that has not split is censored (None: crushing's default)
+    "breaking": "status",      # bond breaking rule, "status" (LMGC90's) or "motion" (crushing.crush)
+    "seed": 0,                 # grain shape: the same seed gives the same shape, scaled, at every size
+}
+_MESH_KEYS = ("size", "elongation", "n_half_planes", "n_per_half_plane", "n_subgrains", "subgrain_volume", "seed")
+
+
+def _mesh_here(p):
+    from ._core import convex_hull, mass_properties
+    from .grains import random_polyhedron
+    from .meshing import mesh_polyhedron
+
+    vertices = random_polyhedron(p["size"], p["elongation"], p["n_half_planes"], p["n_per_half_plane"], seed=p["seed"])
+    target = p["n_subgrains"]
+    if p["subgrain_volume"] is not None:
+        volume = mass_properties(*convex_hull(vertices, "grain"))[0]
+        target = max(1, round(volume / p["subgrain_volume"]))
+    return mesh_polyhedron(vertices, target, what=f"grain of seed {p['seed']}, size {p['size']} m")
+
+
+def _mesh_to_file(parameters_json, path):  # the fresh process of grain_mesh
+    mesh = _mesh_here(json.loads(parameters_json))
+    np.savez(path, points=mesh.points, tets=mesh.tets)
+
+
+def grain_mesh(params, fresh_process=True):
+    """The grain of a crushing run (a TetMesh in the generator's frame): the generator's polyhedron
+    of the seed at size (for a given seed, points scale with the size), meshed with gmsh into
+    about n_subgrains tetrahedra, or volume / subgrain_volume. fresh_process: mesh in a new Python
+    process, since gmsh's mesh of a grain can depend on the earlier gmsh calls of the process
+    (meshing.mesh_polyhedron): a run's mesh is then the same whatever ran before it in its worker
+    (a fixed PYTHONHASHSEED there too; costs about 0.5 s of CPU)."""
+    p = {**CRUSHING_DEFAULTS, **params}
+    if not fresh_process:
+        return _mesh_here(p)
+    from .meshing import TetMesh
+
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "mesh.npz"
+        code = "import sys; from grainbreak.experiments import _mesh_to_file; _mesh_to_file(sys.argv[1], sys.argv[2])"
+        done = subprocess.run([sys.executable, "-c", code, json.dumps({k: p[k] for k in _MESH_KEYS}), str(path)],
+                              capture_output=True, text=True, env={**os.environ, "PYTHONHASHSEED": "0"})
+        if done.returncode != 0:
+            raise RuntimeError(f"meshing the grain of seed {p['seed']} (size {p['size']} m) failed:\n"
+                               f"{done.stderr[-4000:]}")
+        with np.load(path) as data:
+            return TetMesh(data["points"], data["tets"])
+
+
+def crushing_run(params):
+    """Crushes one generated grain set on its most stable face (see CRUSHING_DEFAULTS) with
+    crushing.crush; returns size, n_subgrains, force, censored, held (the breakage force, or the
+    largest load a censored grain held) and crush()'s other scalars, its trace as arrays."""
+    from . import crushing
+
+    p = {**CRUSHING_DEFAULTS, **params}
+    mesh = grain_mesh(p)
+    t0 = time.perf_counter()
+    out = {"size": float(p["size"]), "n_subgrains": int(mesh.n_tets)}
+    if hasattr(crushing, "crush"):
+        options = {k: p[k] for k in ("dt", "density", "friction", "breaking", "tolerance", "max_steps")
+                   if p[k] is not None}
+        result = crushing.crush(crushing.rest_on_stable_face(mesh), p["cohesion"], p["load_rate"], **options).to_dict()
+        trace = result.pop("trace", None) or {}
+        out.update({k: v for k, v in result.items() if isinstance(v, (bool, int, float, str))})
+        out.update({f"trace_{k}": np.asarray(v) for k, v in trace.items()})
+        censored = bool(result["censored"])
+        out.update(censored=censored, held=float(result["held_load"] if censored else result["force"]))
+    else:  # crushing before crush() (main's breakage_force and its motion rule): an interim
+        from .scenes import grain_crushing
+
+        kwargs = {"density": p["density"], "friction": p["friction"], "dt": p["dt"]}
+        if p["tolerance"] is not None:
+            kwargs["tolerance"] = p["tolerance"]
+        world, grain, top = grain_crushing(p["cohesion"], mesh, **kwargs)
+        rate = p["load_rate"] or crushing.default_load_rate(world, grain, p["cohesion"])
+        result = crushing.breakage_force(world, grain, top, rate, max_steps=p["max_steps"] or 400_000)
+        censored = not result["collapsed"]
+        held = result["force"] if not censored else rate * result["steps"] * p["dt"]
+        out.update(force=result["force"], censored=censored, held=float(held), peak_reaction=result["peak"],
+                   steps=result["steps"], unconverged_steps=result["unconverged"],
+                   fragments=result["fragments"], broken_fraction=result["broken"], load_rate=float(rate))
+    out["seconds"] = time.perf_counter() - t0
+    return out
+
+
+# Parameters of the synthetic strength experiment and their defaults.
+WEIBULL_STRENGTH_DEFAULTS = {
+    "size": 0.04,           # m, grain size d
+    "modulus": 5.0,         # Weibull modulus m of the strength sigma = F / d^2
+    "scale": 1e6,           # Pa, Weibull scale of sigma at reference_size
+    "reference_size": 0.04,  # m
+    "exponent": None,       # d log(scale) / d log(d); None: -3 / modulus (Weibull's volume scaling)
+    "censor_above": None,   # N: a grain whose force would exceed it holds (censored at this load)
+    "fail_seeds": [],       # seeds whose run raises (to test failures) ...
+    "fail_while": "",       # ... while this file exists (if given): a failure that a retry can mend
+    "kill_seeds": [],       # seeds whose run kills its own worker process (local pool only)
+    "sleep": 0.0,           # s of wall time per run (to test interruptions)
+    "seed": 0,              # the same seed draws the same quantile at every size (paired)
+}
+
+
+def weibull_strength(params):
+    """sigma = scale (d / reference_size)^exponent (-ln u)^(1 / modulus), u uniform from the seed
+    (so the survival probability is exactly Weibull at each size); force = sigma d^2."""
+    p = {**WEIBULL_STRENGTH_DEFAULTS, **params}
+    if p["seed"] in p["fail_seeds"] and (not p["fail_while"] or os.path.exists(p["fail_while"])):
+        raise RuntimeError(f"weibull_strength: seed {p['seed']} is in fail_seeds")
+    if p["seed"] in p["kill_seeds"]:
+        os.kill(os.getpid(), signal.SIGKILL)
+    if p["sleep"]:
+        time.sleep(p["sleep"])
+    d, m = float(p["size"]), float(p["modulus"])
+    exponent = -3.0 / m if p["exponent"] is None else float(p["exponent"])
+    u = np.random.default_rng(p["seed"]).uniform()
+    sigma = p["scale"] * (d / p["reference_size"]) ** exponent * (-math.log(u)) ** (1.0 / m)
+    force = sigma * d * d
+    censored = p["censor_above"] is not None and force > p["censor_above"]
+    held = float(p["censor_above"]) if censored else force
+    return {"size": d, "force": math.nan if censored else force, "censored": bool(censored), "held": held,
+            "quantile": u}
