@@ -42,12 +42,22 @@ void require_finite(const Vec3& v, const std::string& what) {
 
 }  // namespace
 
+BreakingRule breaking_rule(const std::string& name) {
+  if (name == "status") return BreakingRule::status;
+  if (name == "motion") return BreakingRule::motion;
+  throw InputError("World: breaking must be 'status' or 'motion', got '" + name + "'");
+}
+
+const char* breaking_rule_name(BreakingRule rule) { return rule == BreakingRule::motion ? "motion" : "status"; }
+
 World::World(const WorldSettings& s) : settings_(s) {
   if (!(s.dt > 0) || !std::isfinite(s.dt)) throw InputError("World: dt must be finite and > 0, got " + std::to_string(s.dt));
   if (!(s.theta >= 0.5 && s.theta <= 1.0)) throw InputError("World: theta must be in [1/2, 1], got " + std::to_string(s.theta));
   if (!(s.friction >= 0) || !std::isfinite(s.friction)) throw InputError("World: friction must be finite and >= 0, got " + std::to_string(s.friction));
   require_finite(s.gravity, "World: gravity");
   if (!std::isfinite(s.alert)) throw InputError("World: alert must be finite");
+  if (s.breaking != BreakingRule::status && s.breaking != BreakingRule::motion)
+    throw InputError("World: breaking must be 'status' or 'motion'");
   set_solver(s.solver.tolerance, s.solver.max_iterations);
   material_index("default");
 }
@@ -345,6 +355,36 @@ const std::vector<int>& World::fragments() {
   return fragment_;
 }
 
+// With a row-order seed: permutes rows_ (Fisher-Yates on a splitmix64 stream of (seed, step), the
+// same on every platform) and returns the order (row i of the shuffled problem is old row
+// order[i]); without one, leaves rows_ as assembled and returns an empty order.
+std::vector<int> World::shuffle_rows() {
+  std::vector<int> order;
+  if (row_order_seed_ < 0 || rows_.size() < 2) return order;
+  uint64_t state = uint64_t(row_order_seed_) * 0x9E3779B97F4A7C15ull + uint64_t(step_count_);
+  const auto next = [&state]() {
+    uint64_t z = (state += 0x9E3779B97F4A7C15ull);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    return z ^ (z >> 31);
+  };
+  order.resize(rows_.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = int(i);
+  for (size_t i = order.size() - 1; i > 0; --i) std::swap(order[i], order[next() % (i + 1)]);
+  shuffled_.resize(rows_.size());
+  for (size_t i = 0; i < order.size(); ++i) shuffled_[i] = rows_[order[i]];
+  rows_.swap(shuffled_);
+  return order;
+}
+
+// Puts the solved rows back in assembly order (bond rows first, then contacts), as the output expects.
+void World::unshuffle_rows(const std::vector<int>& order) {
+  if (order.empty()) return;
+  shuffled_.resize(rows_.size());
+  for (size_t i = 0; i < order.size(); ++i) shuffled_[order[i]] = rows_[i];
+  rows_.swap(shuffled_);
+}
+
 const StepStats& World::step() {
   const double h = settings_.dt, theta = settings_.theta;
   const int n = num_bodies();
@@ -389,7 +429,9 @@ const StepStats& World::step() {
 
   // NLGS.
   const auto t_solve = Clock::now();
+  const std::vector<int> order = shuffle_rows();
   const NlgsResult res = solve_nlgs(rows_, velocities_, inv, settings_.solver);
+  unshuffle_rows(order);
   stats_.solver_seconds = seconds_since(t_solve);
   stats_.iterations = res.iterations;
   stats_.error = res.error;
@@ -406,11 +448,10 @@ const StepStats& World::step() {
   const size_t nb = bond_rows_.size();
   stats_.bond_points = int(nb);
   stats_.broken_points = 0;
-  // What counts as motion at a bond point: ten times the solver's velocity resolution. The error
-  // bounds sqrt(sum |e|^2) by tolerance x scale (scale = max(|q|, |r|, |u|)), so a point that holds
-  // may keep a residual velocity up to tolerance x scale. NLGS saturates points one after another
-  // and leaves self-equilibrated impulses in hyperstatic bonds: a point may sit at its limit while
-  // the bodies are held there. Only actual separation or slip breaks it.
+  // Motion rule only: what counts as motion at a bond point, ten times the solver's velocity
+  // resolution. The error bounds sqrt(sum |e|^2) by tolerance x scale (scale = max(|q|, |r|, |u|)),
+  // so a point that holds may keep a residual velocity up to tolerance x scale.
+  const bool needs_motion = settings_.breaking == BreakingRule::motion;
   const double eta = 10.0 * settings_.solver.tolerance * res.scale;
   for (size_t k = 0; k < nb; ++k) {
     const ContactRow& row = rows_[k];
@@ -421,14 +462,16 @@ const StepStats& World::step() {
     bp.status = row.status;
     reactions_[row.b] += P / h;
     reactions_[row.a] -= P / h;
-    // Breaking, from the converged step and irreversible: tension (open) or shear (slide) exceeded,
-    // i.e. the point is at its strength limit and the bodies actually separate or slip there.
-    // (A point at its limit while the others still hold it has u = 0 and keeps its bond: a face
-    // breaks at its total strength, however many points it is split into.)
+    // Breaking, from the converged step and irreversible: an intact point whose status is not
+    // stick (open: at the tension limit; slide: on the cone). The motion rule also asks that the
+    // bodies actually separate or slip there (a point at its limit while the others still hold
+    // the bodies has u = 0 and keeps its bond).
     if (bp.intact && row.status != ContactStatus::stick) {
-      const Vec3 u = local_velocity(row, velocities_);
-      const double moving = row.status == ContactStatus::open ? u[0] : std::hypot(u[1], u[2]);
-      if (!(moving > eta)) continue;
+      if (needs_motion) {
+        const Vec3 u = local_velocity(row, velocities_);
+        const double moving = row.status == ContactStatus::open ? u[0] : std::hypot(u[1], u[2]);
+        if (!(moving > eta)) continue;
+      }
       bp.intact = false;
       ++stats_.broken_points;
       fragments_dirty_ = true;

@@ -12,6 +12,17 @@
 
 namespace grainbreak {
 
+// When an intact bond point breaks (MODEL.md §5), decided at the end of each step:
+//   status: its converged status is not stick (open at the tension limit, or sliding on the
+//           Mohr-Coulomb cone): LMGC90's IQS_MOHR_DS_CLB rule, the default;
+//   motion: as status, and the bodies also separate or slip there by more than the solver's
+//           velocity resolution (docs/design.md, Bonds).
+enum class BreakingRule : int8_t { status = 0, motion = 1 };
+
+// "status" or "motion"; InputError naming the parameter otherwise.
+BreakingRule breaking_rule(const std::string& name);
+const char* breaking_rule_name(BreakingRule rule);
+
 // Settings of a World, with their defaults.
 struct WorldSettings {
   double dt = 1e-4;                      // time step h, s
@@ -19,6 +30,7 @@ struct WorldSettings {
   double theta = 0.5;                    // Moreau-Jean theta in [1/2, 1]
   double friction = 0.3;                 // Coulomb coefficient of pairs without a table entry
   double alert = -1;                     // alert distance, m; < 0: 5% of the median body radius
+  BreakingRule breaking = BreakingRule::status;  // when a bond point breaks (see above)
   NlgsSettings solver;
 };
 
@@ -56,6 +68,10 @@ class World {
   void impose_velocity(int body, const std::array<bool, 6>& imposed, const Vec6& value);
   void apply_force(int body, const Vec3& force, const Vec3& torque);
   void set_solver(double tolerance, int max_iterations);
+  // Solve each step's rows in a random order drawn from (seed, step) (a robustness check: how much
+  // of a result is NLGS's path); seed < 0 restores the assembly order (the default).
+  void set_row_order_seed(long long seed) { row_order_seed_ = seed; }
+  long long row_order_seed() const { return row_order_seed_; }
 
   // Bonds: bodies must share a face (found geometrically); c_t < 0 means c_t = c_n. Returns the bond index.
   int add_bond(int body_a, int body_b, double cohesion_n, double cohesion_t);
@@ -88,6 +104,8 @@ class World {
   void detect(const std::vector<Pose>& poses, double alert);
   void assemble(const std::vector<Pose>& poses, const std::vector<InverseMass>& inv);
   void assemble_bonds(const std::vector<Pose>& poses, const std::vector<InverseMass>& inv);
+  std::vector<int> shuffle_rows();
+  void unshuffle_rows(const std::vector<int>& order);
   bool fill_row(ContactRow& row, int a, int b, const Mat3& frame, const Vec3& point, double gap,
                 const std::vector<Pose>& poses, const std::vector<InverseMass>& inv) const;
 
@@ -121,6 +139,8 @@ class World {
   };
   std::vector<WarmEntry> warm_, warm_next_;
 
+  long long row_order_seed_ = -1;       // < 0: rows solved in assembly order
+  std::vector<ContactRow> shuffled_;   // work array of shuffle_rows
   mutable double default_alert_ = -1;  // the default alert, computed once per set of bodies
   StepStats stats_;
   double time_ = 0;

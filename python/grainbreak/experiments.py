@@ -31,8 +31,7 @@ __all__ = ["crushing_run", "weibull_strength", "CRUSHING_DEFAULTS", "WEIBULL_STR
 CRUSHING_DEFAULTS = {
     "size": 0.04,              # m, the grain's largest dimension (generator's max_size)
     "elongation": 1.0,         # r_max / r_min of the generator
-    "n_half_planes": 5,        # generator's N_hp (paper §2: 5 half-planes of 2 vertices)
-    "n_per_half_plane": 2,     # generator's N_v
+    "vertex_range": [8, 14],   # the generator's vertex count, uniform in this range (paper §4, Fig. 3's grains)
     "n_subgrains": 12,         # target subgrain count (gmsh gives the closest it can) ...
     "subgrain_volume": None,   # m^3: ... or subgrains of this mean volume: the target count is the
                                # grain's volume / subgrain_volume (more subgrains in larger grains)
@@ -46,15 +45,15 @@ CRUSHING_DEFAULTS = {
     "breaking": "status",      # bond breaking rule, "status" (LMGC90's) or "motion" (crushing.crush)
     "seed": 0,                 # grain shape: the same seed gives the same shape, scaled, at every size
 }
-_MESH_KEYS = ("size", "elongation", "n_half_planes", "n_per_half_plane", "n_subgrains", "subgrain_volume", "seed")
+_MESH_KEYS = ("size", "elongation", "vertex_range", "n_subgrains", "subgrain_volume", "seed")
 
 
 def _mesh_here(p):
     from ._core import convex_hull, mass_properties
-    from .grains import random_polyhedron
+    from .grains import oedometer_grains
     from .meshing import mesh_polyhedron
 
-    vertices = random_polyhedron(p["size"], p["elongation"], p["n_half_planes"], p["n_per_half_plane"], seed=p["seed"])
+    vertices = oedometer_grains(1, p["size"], p["elongation"], tuple(p["vertex_range"]), seed=p["seed"])[0]
     target = p["n_subgrains"]
     if p["subgrain_volume"] is not None:
         volume = mass_properties(*convex_hull(vertices, "grain"))[0]
@@ -68,8 +67,9 @@ def _mesh_to_file(parameters_json, path):  # the fresh process of grain_mesh
 
 
 def grain_mesh(params, fresh_process=True):
-    """The grain of a crushing run (a TetMesh in the generator's frame): the generator's polyhedron
-    of the seed at size (for a given seed, points scale with the size), meshed with gmsh into
+    """The grain of a crushing run (a TetMesh in the generator's frame): the paper's generator's
+    grain of the seed (grains.oedometer_grains(1, size, elongation, vertex_range, seed=seed): for
+    a given seed the same shape, scaled, at every size), meshed with gmsh into
     about n_subgrains tetrahedra, or volume / subgrain_volume. fresh_process: mesh in a new Python
     process, since gmsh's mesh of a grain can depend on the earlier gmsh calls of the process
     (meshing.mesh_polyhedron): a run's mesh is then the same whatever ran before it in its worker
@@ -99,32 +99,15 @@ def crushing_run(params):
 
     p = {**CRUSHING_DEFAULTS, **params}
     mesh = grain_mesh(p)
-    t0 = time.perf_counter()
     out = {"size": float(p["size"]), "n_subgrains": int(mesh.n_tets)}
-    if hasattr(crushing, "crush"):
-        options = {k: p[k] for k in ("dt", "density", "friction", "breaking", "tolerance", "max_steps")
-                   if p[k] is not None}
-        result = crushing.crush(crushing.rest_on_stable_face(mesh), p["cohesion"], p["load_rate"], **options).to_dict()
-        trace = result.pop("trace", None) or {}
-        out.update({k: v for k, v in result.items() if isinstance(v, (bool, int, float, str))})
-        out.update({f"trace_{k}": np.asarray(v) for k, v in trace.items()})
-        censored = bool(result["censored"])
-        out.update(censored=censored, held=float(result["held_load"] if censored else result["force"]))
-    else:  # crushing before crush() (main's breakage_force and its motion rule): an interim
-        from .scenes import grain_crushing
-
-        kwargs = {"density": p["density"], "friction": p["friction"], "dt": p["dt"]}
-        if p["tolerance"] is not None:
-            kwargs["tolerance"] = p["tolerance"]
-        world, grain, top = grain_crushing(p["cohesion"], mesh, **kwargs)
-        rate = p["load_rate"] or crushing.default_load_rate(world, grain, p["cohesion"])
-        result = crushing.breakage_force(world, grain, top, rate, max_steps=p["max_steps"] or 400_000)
-        censored = not result["collapsed"]
-        held = result["force"] if not censored else rate * result["steps"] * p["dt"]
-        out.update(force=result["force"], censored=censored, held=float(held), peak_reaction=result["peak"],
-                   steps=result["steps"], unconverged_steps=result["unconverged"],
-                   fragments=result["fragments"], broken_fraction=result["broken"], load_rate=float(rate))
-    out["seconds"] = time.perf_counter() - t0
+    options = {k: p[k] for k in ("dt", "density", "friction", "breaking", "tolerance", "max_steps") if p[k] is not None}
+    result = crushing.crush(crushing.rest_on_stable_face(mesh), p["cohesion"], p["load_rate"], **options).to_dict()
+    trace = result.pop("trace", None) or {}
+    out.update({k: v for k, v in result.items() if isinstance(v, (bool, int, float, str))})
+    out.update({f"trace_{k}": np.asarray(v) for k, v in trace.items()})
+    censored = bool(result["censored"])
+    out.update(censored=censored, held=float(result["held_load"] if censored else result["force"]))
+    out["seconds"] = result["seconds"]
     return out
 
 
