@@ -69,6 +69,15 @@ def test_dask_cluster_gives_the_same_table_bit_for_bit(tmp_path):
     assert (tmp_path / "dask" / "size_effect.png").stat().st_size > 0
 
 
+def alive(pid):
+    """A running (not zombie) process."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
 DRIVER = """
 import sys
 from grainbreak import study
@@ -77,7 +86,7 @@ study.run(sys.argv[1], workers=2, progress=False, echo=None)
 
 
 def test_killed_driver_resumes_to_the_same_table(tmp_path):
-    text = 'experiment = "weibull_strength"\nseeds = { count = 8 }\n[fixed]\nsleep = 0.25\n[grid]\nsize = [0.02, 0.04]\n'
+    text = 'experiment = "weibull_strength"\nseeds = { count = 8 }\n[fixed]\nsleep = 0.1\n[grid]\nsize = [0.02, 0.04]\n'
     path = tmp_path / "killed.toml"
     path.write_text(f'output = "{tmp_path / "out_killed"}"\n' + text)
     study.run(path, output=tmp_path / "out_straight", workers=2, progress=False, echo=None)
@@ -95,6 +104,13 @@ def test_killed_driver_resumes_to_the_same_table(tmp_path):
     driver.stderr.close()
     done_before = {p.name for p in runs.glob("*.h5")}
     assert 6 <= len(done_before) < 16
+    # The driver's workers do not outlive it.
+    workers = {study.read_run(p)["pid"] for p in runs.glob("*.h5")}
+    assert len(workers) == 2
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and any(alive(pid) for pid in workers):
+        time.sleep(0.05)
+    assert not any(alive(pid) for pid in workers)
     out = study.run(path, workers=2, progress=False, echo=None)
     assert out["ran"] == 16 - len(done_before)  # only what was missing
     assert table_bytes(tmp_path / "out_killed") == table_bytes(tmp_path / "out_straight")
@@ -257,3 +273,21 @@ def test_weibull_bad_input():
     with pytest.raises(ValueError, match="finite and > 0"):
         weibull.fit([1.0, -2.0, 3.0])
     assert math.isfinite(weibull.fit([1.0, 2.0, 3.0]).modulus)
+
+
+def test_crushing_grains_scale_with_size_and_mesh_the_same_whatever_ran_before():
+    from grainbreak.experiments import grain_mesh
+    from grainbreak.grains import oedometer_grains
+    from grainbreak.meshing import mesh_polyhedra
+
+    small = grain_mesh({"size": 0.02, "subgrain_volume": 2e-7, "seed": 4})
+    mesh_polyhedra(oedometer_grains(3, seed=1), 20)  # gmsh history in this process
+    large = grain_mesh({"size": 0.04, "subgrain_volume": 2e-7, "seed": 4})
+    # The hull vertices come first, in the generator's order: the same shape, scaled by 2.
+    n_hull = len(oedometer_grains(1, 0.02, seed=4)[0])
+    np.testing.assert_allclose(large.points[:n_hull], 2 * small.points[:n_hull], rtol=1e-12, atol=1e-15)
+    assert large.volume == pytest.approx(8 * small.volume, rel=1e-12)
+    # Subgrains of about the same mean volume: the target count is volume / subgrain_volume.
+    assert large.n_tets == pytest.approx(large.volume / 2e-7, rel=0.3) and large.n_tets > 4 * small.n_tets
+    again = grain_mesh({"size": 0.04, "subgrain_volume": 2e-7, "seed": 4})
+    assert np.array_equal(again.points, large.points) and np.array_equal(again.tets, large.tets)

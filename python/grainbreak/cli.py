@@ -105,15 +105,22 @@ Study file keys (TOML; see examples/size_effect.toml):
 
 The study folder gets runs/<id>.h5 (one per run, id = hash of the experiment, parameters and
 package version), table.csv (and table.parquet with pyarrow), timings.csv, failures.txt, the
-reports' tables and figures, and a copy of the study file."""
+reports' tables and figures, and a copy of the study file.
+
+Parameters of each experiment, with their defaults (units and meaning: grainbreak/experiments.py,
+CRUSHING_DEFAULTS and WEIBULL_STRENGTH_DEFAULTS):
+{parameters}"""
 
 
 def add_study_parser(sub):
     from . import study
 
     exps = ", ".join(f"{name} ({e.description})" for name, e in sorted(study.EXPERIMENTS.items()))
+    parameters = "\n".join(f"  {name}: " + ", ".join(f"{k}={v!r}" for k, v in e.parameters.items())
+                           for name, e in sorted(study.EXPERIMENTS.items()) if e.parameters is not None)
     parser = sub.add_parser("study", help="run a parameter study (study file, local pool or Dask cluster)",
-                            description=STUDY_HELP.format(experiments=exps, reports=", ".join(sorted(study.REPORTS))),
+                            description=STUDY_HELP.format(experiments=exps, reports=", ".join(sorted(study.REPORTS)),
+                                                          parameters=parameters),
                             formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("study_file", metavar="STUDY.toml", help="the study file")
     parser.add_argument("--scheduler", metavar="ADDRESS", default=None,

@@ -31,7 +31,7 @@ wall time of each run), ``failures.txt`` (each failed run's parameters and trace
 reports' tables and figures. ``report`` rebuilds them all without running anything.
 
 Runs go to a local process pool by default (all cores, ``concurrent.futures`` with forkserver
-workers that die with the driver), or to a Dask cluster whose scheduler address is given
+workers that kill themselves when the driver is gone), or to a Dask cluster whose scheduler address is given
 (``dask.distributed``, optional dependency ``grainbreak[study]``; start it with ``dask scheduler``
 and ``dask worker ADDRESS`` on the machines, each with grainbreak installed). A run that raises is
 a failure with its traceback; a worker process that dies loses only the run it held: on the local
@@ -58,6 +58,7 @@ import multiprocessing
 import numbers
 import os
 import sys
+import threading
 import time
 import tomllib
 import traceback
@@ -338,17 +339,36 @@ def execute(experiment, parameters):
 _STARTED = None  # the local pool's queue of (run id) started, set in each worker
 
 
-def _worker_init(started):
+def _worker_init(started, driver):
     global _STARTED
     _STARTED = started
-    if sys.platform.startswith("linux"):  # die with the parent (the forkserver, which dies with the driver)
-        import ctypes
-        import signal
+    threading.Thread(target=_die_with, args=(driver,), daemon=True, name="grainbreak-watchdog").start()
 
-        try:
-            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-        except OSError:
-            pass
+
+def _die_with(pid):
+    """Kills this worker when the driver (pid) is gone. Needed: a forkserver worker's parent is the
+    forkserver, which the workers themselves keep alive (they hold its liveness pipe), so neither
+    PR_SET_PDEATHSIG nor the queues' EOF would end them after a SIGKILLed driver."""
+    import select
+    import signal
+
+    try:
+        fd = os.pidfd_open(pid)  # Linux >= 5.3: readable once the process has exited
+    except (AttributeError, OSError):
+        fd = None
+    while True:
+        if fd is not None:
+            select.select([fd], [], [])
+        else:
+            time.sleep(0.5)
+            try:
+                os.kill(pid, 0)
+                continue
+            except PermissionError:
+                continue
+            except ProcessLookupError:
+                pass
+        os.kill(os.getpid(), signal.SIGKILL)
 
 
 def _execute_local(run_identifier, experiment, parameters):
@@ -370,11 +390,13 @@ def _local_outcomes(runs, experiment, workers):
     the runs that had started and not finished are run again each in a process of its own
     (where a second death is that run's failure), the others go back to a fresh pool."""
     context = multiprocessing.get_context("forkserver" if sys.platform.startswith("linux") else "spawn")
+    if context.get_start_method() == "forkserver":  # workers fork with grainbreak imported (once per driver)
+        context.set_forkserver_preload(["grainbreak.study"])
     started = context.SimpleQueue()
 
     def pool(n):
         return concurrent.futures.ProcessPoolExecutor(max_workers=n, mp_context=context,
-                                                      initializer=_worker_init, initargs=(started,))
+                                                      initializer=_worker_init, initargs=(started, os.getpid()))
 
     pending = list(runs)
     while pending:
@@ -478,6 +500,7 @@ def _write_run(study, r, outcome):
         h5.attrs["traceback"] = outcome["traceback"]
         h5.attrs["seconds"] = outcome["seconds"]
         h5.attrs["host"] = outcome["host"]
+        h5.attrs["pid"] = outcome["pid"]
         if outcome["arrays"]:
             f.write("arrays", **outcome["arrays"])
     os.replace(part, path)
@@ -489,7 +512,7 @@ def read_run(path):
         return {"id": h5.attrs["run"], "status": h5.attrs["status"],
                 "parameters": json.loads(h5.attrs["parameters"]), "result": json.loads(h5.attrs["result"]),
                 "traceback": h5.attrs["traceback"], "seconds": float(h5.attrs["seconds"]),
-                "host": h5.attrs.get("host", "")}
+                "host": h5.attrs.get("host", ""), "pid": int(h5.attrs.get("pid", 0))}
 
 
 def _format(value):
