@@ -43,6 +43,8 @@ CRUSHING_DEFAULTS = {
     "tolerance": None,         # NLGS tolerance, None: crushing's default
     "max_iterations": None,    # NLGS sweep limit per step (unconverged steps are counted), None: crushing's
     "max_steps": None,         # steps before a grain that has not split is censored (None: crushing's default)
+    "plate_density": None,     # kg/m^3 of the upper plate (None: crushing's default)
+    "young_modulus": None,     # Pa: elastic-brittle bonds (None: rigid bonds, crushing's default)
     "breaking": "status",      # bond breaking rule, "status" (LMGC90's) or "motion" (crushing.crush)
     "seed": 0,                 # grain shape: the same seed gives the same shape, scaled, at every size
 }
@@ -101,8 +103,8 @@ def crushing_run(params):
     p = {**CRUSHING_DEFAULTS, **params}
     mesh = grain_mesh(p)
     out = {"size": float(p["size"]), "n_subgrains": int(mesh.n_tets)}
-    options = {k: p[k] for k in ("dt", "density", "friction", "breaking", "tolerance", "max_iterations", "max_steps")
-               if p[k] is not None}
+    options = {k: p[k] for k in ("dt", "density", "friction", "breaking", "tolerance", "max_iterations", "max_steps",
+                                 "plate_density", "young_modulus") if p[k] is not None}
     result = crushing.crush(crushing.rest_on_stable_face(mesh), p["cohesion"], p["load_rate"], **options).to_dict()
     trace = result.pop("trace", None) or {}
     out.update({k: v for k, v in result.items() if isinstance(v, (bool, int, float, str))})
