@@ -137,7 +137,7 @@ def main(argv=None):
     parser.add_argument("--tolerance", type=float, default=None,
                         help="the World's tolerance (default: the scene's, as scenes.load_npz reads it)")
     parser.add_argument("--criterion", choices=["velocity", "siconos"], default=None,
-                        help="the World's stopping criterion (default: the World's, 'velocity')")
+                        help="the World's stopping criterion (default: the World's, 'siconos')")
     parser.add_argument("--max-iterations", type=int, default=None,
                         help="sweep limit (default: the scene's, or 100 000 with --tolerance)")
     parser.add_argument("--exact", action="store_true", help="also the exact (separating-axis) penetration at the end")
