@@ -493,3 +493,19 @@ def test_broken_cube_slides_free_under_direct_shear(direction):
     assert np.abs(world.angular_velocities[upper]).max() < 1e-6 * expected / SIZE
     assert np.abs(v[:, 2]).max() < 1e-6 * expected
     assert len(np.unique(world.fragment_labels()[upper])) == 1
+
+
+def test_elastic_bond_under_the_velocity_criterion_settles_at_the_hand_extension():
+    """The velocity criterion (MODEL.md §6) checks each point's law on the velocity the law holds
+    on: for an elastic bond point the compliant u~ = u + C r, as the Siconos measure does. The
+    pulled cube of the test above then converges every step and settles at F / (k_n A)."""
+    F, kn = 0.3 * 2e4 * AREA, 1e8
+    world, cube, interface = cube_on_plate(kn)
+    world.set_solver(tolerance=1e-8, criterion="velocity")
+    z0 = world.positions[cube, 2].copy()
+    for body in cube:
+        world.apply_force(body, (0, 0, F / len(cube)))
+    for _ in range(300):
+        world.step()
+        assert world.solver_stats["converged"]
+    np.testing.assert_allclose(world.positions[cube, 2] - z0, F / (kn * AREA), rtol=1e-6)

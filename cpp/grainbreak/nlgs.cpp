@@ -18,30 +18,42 @@ Mat3 delassus_block(const ContactRow& row, const std::vector<InverseMass>& inv) 
   return W;
 }
 
+namespace {
+
+// The velocity the point's law holds on: u = local velocity, plus C r on an elastic bond point
+// (the compliant u~ = u + C r). u is a difference of velocities that can be much larger than u
+// itself (the bodies' point speeds, the velocity a bond's shifted impulse carries):
+// `point_speed2` receives the sum of their squares, the scale of u's round-off.
+inline Vec3 law_velocity(const ContactRow& row, const std::vector<Vec6>& v, double& point_speed2) {
+  Vec3 u = row.bias;
+  point_speed2 = row.bias.squaredNorm() + row.shift * row.shift * row.local.W.col(0).squaredNorm();
+  if (row.a_moves) {
+    const Vec3 ua = velocity_from_a(row, v[row.a]);
+    u += ua;
+    point_speed2 += ua.squaredNorm();
+  }
+  if (row.b_moves) {
+    const Vec3 ub = velocity_from_b(row, v[row.b]);
+    u += ub;
+    point_speed2 += ub.squaredNorm();
+  }
+  if (row.shift != 0) {
+    const Vec3 joint = joint_velocity(row, row.r);
+    u += joint;
+    point_speed2 += joint.squaredNorm();
+  }
+  return u;
+}
+
+}  // namespace
+
 double nlgs_error(const std::vector<ContactRow>& rows, const std::vector<Vec6>& v, double tolerance, double* scale_out) {
   double sum = 0, qq = 0, rr = 0, uu = 0, carried = 0;
   for (const ContactRow& row : rows) {
-    // u is a difference of velocities that can be much larger than u itself (the bodies' point
-    // speeds, the velocity a bond's shifted impulse carries): `carried` sums their squares (their
-    // sum's square is at most 4 times that, so 128 epsilon below bounds 64 epsilon of the sum).
-    Vec3 u = row.bias;
-    double point_speed2 = row.bias.squaredNorm() + row.shift * row.shift * row.local.W.col(0).squaredNorm();
-    if (row.a_moves) {
-      const Vec3 ua = velocity_from_a(row, v[row.a]);
-      u += ua;
-      point_speed2 += ua.squaredNorm();
-    }
-    if (row.b_moves) {
-      const Vec3 ub = velocity_from_b(row, v[row.b]);
-      u += ub;
-      point_speed2 += ub.squaredNorm();
-    }
-    // Elastic bond point: the law holds on the compliant velocity u~ = u + C r.
-    if (row.shift != 0) {
-      const Vec3 joint = joint_velocity(row, row.r);
-      u += joint;
-      point_speed2 += joint.squaredNorm();
-    }
+    // `carried` sums the squares of the velocities u is a difference of (their sum's square is
+    // at most 4 times that, so 128 epsilon below bounds 64 epsilon of the sum).
+    double point_speed2;
+    const Vec3 u = law_velocity(row, v, point_speed2);
     carried += point_speed2;
     // Bond point: the residual is taken on the shifted impulse r~ = r + s e_n (MODEL.md §6); the
     // scale uses the physical r and q, since a strong bond's s would otherwise dominate it and
@@ -72,19 +84,9 @@ double velocity_error(const std::vector<ContactRow>& rows, const std::vector<Vec
   int worst_row = -1;
   for (std::size_t k = 0; k < rows.size(); ++k) {
     const ContactRow& row = rows[k];
-    // As nlgs_error: u and the squares of the point speeds it is a difference of.
-    Vec3 u = row.bias;
-    double point_speed2 = row.bias.squaredNorm() + row.shift * row.shift * row.local.W.col(0).squaredNorm();
-    if (row.a_moves) {
-      const Vec3 ua = velocity_from_a(row, v[row.a]);
-      u += ua;
-      point_speed2 += ua.squaredNorm();
-    }
-    if (row.b_moves) {
-      const Vec3 ub = velocity_from_b(row, v[row.b]);
-      u += ub;
-      point_speed2 += ub.squaredNorm();
-    }
+    // As nlgs_error: u (compliant on elastic bond points) and the squares of what it is a difference of.
+    double point_speed2;
+    const Vec3 u = law_velocity(row, v, point_speed2);
     // The natural map with rho = 1/W_nn, times W_nn: a velocity (P_K is positively homogeneous).
     Vec3 shifted = row.r;
     shifted[0] += row.shift;
