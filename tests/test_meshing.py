@@ -392,3 +392,23 @@ def test_read_errors_name_the_file(tmp_path):
         read_tet_mesh(tmp_path / "missing.msh")
     with pytest.raises(ValueError, match="TetMesh"):
         write_tet_mesh((points, tets), tmp_path / "x.msh")
+
+
+def test_meshing_leaves_sigpipe_ignored():
+    """gmsh.initialize resets SIGPIPE to terminate the process; grainbreak restores Python's
+    ignore, so a write to a closed pipe raises BrokenPipeError instead of killing the process
+    (seen: the test suite killed by SIGPIPE when a study's worker died)."""
+    import subprocess
+    import sys
+
+    script = ("import os\n"
+              "from grainbreak import grains, meshing\n"
+              "meshing.mesh_polyhedron(grains.random_polyhedron(0.04, seed=1), 8)\n"
+              "r, w = os.pipe()\n"
+              "os.close(r)\n"
+              "try:\n"
+              "    os.write(w, b'x')\n"
+              "except BrokenPipeError:\n"
+              "    print('broken pipe raised')\n")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and "broken pipe raised" in out.stdout, (out.returncode, out.stderr)

@@ -287,6 +287,18 @@ _GMSH_OPTIONS = {
 _session_depth = 0
 
 
+def _ignore_sigpipe_again():
+    """gmsh.initialize resets SIGPIPE to its default action (terminate) behind Python's back
+    (Python ignores it and raises BrokenPipeError instead): a later write to a closed pipe, e.g. to
+    a worker process that died, would then kill the whole process. Restores Python's setting."""
+    import signal
+
+    try:
+        signal.signal(signal.SIGPIPE, signal.SIG_IGN)
+    except ValueError:  # not the main thread: Python's setting cannot be restored from here
+        pass
+
+
 @contextlib.contextmanager
 def gmsh_session():
     """Context in which gmsh is initialised quietly, single-threaded, with fixed mesh options.
@@ -310,6 +322,7 @@ def gmsh_session():
         started = not gmsh.isInitialized()
         if started:
             gmsh.initialize(readConfigFiles=False, interruptible=False)
+            _ignore_sigpipe_again()
             saved, previous_model = {}, None
         else:
             saved = {k: gmsh.option.getNumber(k) for k in _GMSH_OPTIONS}
