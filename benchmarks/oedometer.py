@@ -87,7 +87,7 @@ def measure(preset, compression_steps, cohesion, deposition_steps=None, **overri
         record(rows, phase=f"deposition (first {deposition_steps} steps, {world.time:.2f} s)", bodies=params.n_grains,
                **stats, sweeps_per_step=sweeps, ms_per_step=ms, wall_s=wall,
                height_m=oedometer._sample_height(world, bodies),
-               kinetic_energy_J=oedometer._kinetic_energy(world, bodies),
+               kinetic_energy_J=world.kinetic_energy(bodies),
                rest_threshold_J=params.rest_energy * 9.81 * float(world.masses[bodies].sum()) * params.max_size)
     world, info = oedometer._compression_world(params, deposited)
     plate = info["plate"]

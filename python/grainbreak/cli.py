@@ -13,20 +13,6 @@ from ._core import ConvergenceWarning
 from .vtk import VtkSeries
 
 
-def kinetic_energy(world):
-    """Translational + rotational kinetic energy (J) of all bodies (rotation in the principal frame)."""
-    v = world.velocities
-    w = world.angular_velocities
-    energy = 0.5 * np.sum(world.masses * np.sum(v * v, axis=1))
-    orientations = world.orientations
-    for i in range(world.num_bodies):
-        if world.is_fixed(i):
-            continue
-        w_body = scenes.rotation_matrix(orientations[i]).T @ w[i]
-        energy += 0.5 * float(np.dot(world.inertia(i) * w_body, w_body))
-    return energy
-
-
 def run_demo(out_dir="out/demo", duration=0.6, frames=60, n_tetrahedra=24, n_boxes=12, seed=0):
     """Drops tetrahedra and boxes into a box; prints a summary and writes a VTK time series."""
     world, bodies = scenes.drop(n_tetrahedra=n_tetrahedra, n_boxes=n_boxes, seed=seed)
@@ -51,13 +37,13 @@ def run_demo(out_dir="out/demo", duration=0.6, frames=60, n_tetrahedra=24, n_box
         if k % (steps // 10) == 0:
             ms = 1e3 * (time.perf_counter() - t0) / k
             print(f"{world.time:9.4f} {stats['contacts']:9d} {stats['iterations']:7d} {stats['error']:9.2e} "
-                  f"{kinetic_energy(world):12.4e} {ms:8.3f}")
+                  f"{world.kinetic_energy():12.4e} {ms:8.3f}")
     elapsed = time.perf_counter() - t0
     z = world.positions[bodies, 2]
     print(f"done: {elapsed:.2f} s wall, {1e3 * elapsed / steps:.3f} ms per step, "
           f"mean {np.mean(sweeps):.1f} sweeps per step, {unconverged} unconverged steps")
     print(f"bodies' heights: min {z.min():.4f} m, max {z.max():.4f} m; "
-          f"kinetic energy now {kinetic_energy(world):.3e} J")
+          f"kinetic energy now {world.kinetic_energy():.3e} J")
     print(f"VTK series: {Path(out_dir) / 'drop_bodies.pvd'} and drop_contacts.pvd (open in ParaView)")
     return world
 

@@ -169,19 +169,6 @@ class CrushResult:
         return dataclasses.asdict(self)
 
 
-def _kinetic_energy(world, bodies, masses, inertias, locked):
-    """KE (J) of bodies (#N), rotation in the principal frame; ``locked`` bodies count z only."""
-    v = world.velocities[bodies]
-    w = world.angular_velocities[bodies]
-    q = world.orientations[bodies]
-    v[locked, :2] = 0.0
-    # w in the body frame: R^T w with R the rotation of the unit quaternion (w, x, y, z).
-    qw, qv = q[:, :1], q[:, 1:]
-    t = 2.0 * np.cross(qv, w)
-    w_body = w - qw * t + np.cross(qv, t)  # rotation by the conjugate quaternion
-    return 0.5 * float((masses * (v * v).sum(axis=1)).sum() + (inertias * w_body * w_body).sum())
-
-
 def crush(mesh, cohesion, load_rate=None, *, dt=2e-5, density=2700.0, friction=0.5, plate_half_extents=None,
           plate_density=PLATE_DENSITY, compensate_plate_weight=True, gravity=(0.0, 0.0, -9.81), tolerance=None,
           max_steps=None, breaking="status", trace_every=20, row_order_seed=None, young_modulus=None,
@@ -237,10 +224,6 @@ def crush(mesh, cohesion, load_rate=None, *, dt=2e-5, density=2700.0, friction=0
     carried_extra = 0.0 if compensate_plate_weight else plate_weight  # on the grain besides F
 
     bodies = np.r_[upper, grain]
-    masses = world.masses[bodies]
-    inertias = np.array([world.inertia(int(i)) for i in bodies])
-    locked = np.zeros(len(bodies), dtype=bool)
-    locked[0] = True
     z0 = float(world.positions[upper][2])
     n_points = len(world.bonds()["intact"])
 
@@ -266,7 +249,7 @@ def crush(mesh, cohesion, load_rate=None, *, dt=2e-5, density=2700.0, friction=0
             split = stats["broken_points"] > 0 and len(np.unique(world.fragment_labels()[grain])) >= 2
             if not split and k % KINETIC_CHECK_EVERY == 0:
                 f_ref = load + carried_extra + grain_weight
-                max_ratio = max(max_ratio, _kinetic_energy(world, bodies, masses, inertias, locked) / (f_ref * d))
+                max_ratio = max(max_ratio, world.kinetic_energy(bodies) / (f_ref * d))
             if split or k % trace_every == 0:
                 trace["step"].append(k)
                 trace["time"].append(world.time)
@@ -274,7 +257,7 @@ def crush(mesh, cohesion, load_rate=None, *, dt=2e-5, density=2700.0, friction=0
                 trace["upper"].append(reaction)
                 trace["lower"].append(-float(world.reaction(lower)[2]))
                 trace["displacement"].append(z0 - float(world.positions[upper][2]))
-                trace["kinetic"].append(_kinetic_energy(world, bodies, masses, inertias, locked))
+                trace["kinetic"].append(world.kinetic_energy(bodies))
             if split:
                 split_step, applied_at_split = k, load
                 break

@@ -253,19 +253,6 @@ def state_hash(world):
     return digest.hexdigest()
 
 
-def _kinetic_energy(world, bodies):
-    from .scenes import rotation_matrix
-
-    v = world.velocities[bodies]
-    w = world.angular_velocities[bodies]
-    q = world.orientations[bodies]
-    energy = 0.5 * float(np.sum(world.masses[bodies] * np.sum(v * v, axis=1)))
-    for k, i in enumerate(bodies):
-        w_body = rotation_matrix(q[k]).T @ w[k]
-        energy += 0.5 * float(np.dot(world.inertia(int(i)) * w_body, w_body))
-    return energy
-
-
 # --- sample -----------------------------------------------------------------------------------
 
 
@@ -500,7 +487,7 @@ def deposit(params, rf, meshes, loop=None, state=None, progress=False):
     with _Quiet():
         while world.step_count < max_steps:
             world.step(params.output_every)
-            energy = _kinetic_energy(world, bodies)
+            energy = world.kinetic_energy(bodies)
             height = _sample_height(world, bodies)
             history.append((world.step_count, world.time, energy, height))
             del history[:-window - 1]

@@ -14,6 +14,7 @@ class World(_core.World):
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self._grains: list[np.ndarray] = []
+        self._mass_inertia = (np.zeros(0), np.zeros((0, 3)))  # per body, extended as bodies are added
 
     def add_grain(self, grain, density, cohesion_n, cohesion_t=None, friction=None, n_subgrains=12,
                   material="grain", velocity=(0.0, 0.0, 0.0), young_modulus=None, poisson_ratio=0.25):
@@ -107,3 +108,22 @@ class World(_core.World):
             result["sieve_size"], _ = fragment_sizes(label, volumes, measure="sieve",
                                                      subgrain_points=[self.body_vertices(int(i)) for i in bodies])
         return result
+
+    def kinetic_energy(self, bodies=None):
+        """Translational + rotational kinetic energy (J) of ``bodies`` (default all; fixed bodies
+        contribute nothing), the rotation in each body's principal frame."""
+        masses, inertias = self._mass_inertia
+        if len(masses) != self.num_bodies:  # bodies were added: masses and principal inertias never change
+            masses = self.masses
+            inertias = np.array([self.inertia(i) for i in range(self.num_bodies)]).reshape(-1, 3)
+            self._mass_inertia = (masses, inertias)
+        index = slice(None) if bodies is None else np.asarray(bodies, dtype=np.int64)
+        v = self.velocities[index]
+        w = self.angular_velocities[index]
+        q = self.orientations[index]
+        # w in the body frame, R^T w, R the rotation of the unit quaternion (w, x, y, z): the
+        # rotation by the conjugate quaternion.
+        qw, qv = q[:, :1], q[:, 1:]
+        t = 2.0 * np.cross(qv, w)
+        w_body = w - qw * t + np.cross(qv, t)
+        return 0.5 * float((masses[index] * (v * v).sum(axis=1)).sum() + (inertias[index] * w_body * w_body).sum())
