@@ -33,6 +33,8 @@ OPTIONS = {
     "elastic bonds E 5e8": dict(young_modulus=5e8),
     "velocity criterion 1e-2 V": dict(criterion="velocity", tolerance=1e-2),
     "velocity criterion 1e-2 V, limit 3000": dict(criterion="velocity", tolerance=1e-2, max_iterations=3000),
+    "implicit servo": dict(control="stress_implicit"),
+    "implicit servo, limit 3000": dict(control="stress_implicit", max_iterations=3000),
     "rigid fragments": dict(rigid_fragments=True),
     "rigid fragments, limit 3000": dict(rigid_fragments=True, max_iterations=3000),
 }

@@ -13,6 +13,7 @@ import h5py
 import numpy as np
 import pytest
 
+import grainbreak
 from grainbreak import granulometry, oedometer, results
 from grainbreak.meshing import TetMesh, orient_tets
 from grainbreak.scenes import cube_tetrahedra
@@ -92,6 +93,43 @@ def test_stress_top_equals_bottom_on_a_column_under_a_load():
         world.step(20)
     assert world.reaction(info["plate"])[2] == pytest.approx(load, rel=1e-3)
     assert -world.reaction(info["floor"])[2] == pytest.approx(load, rel=1e-3)
+
+
+def test_implicit_servo_plate_speed_is_v_max_times_one_minus_reaction_over_load():
+    # stress_implicit: a plate of mass M = F dt / v_max under F, whatever its last velocity, ends each
+    # step at v = v_max (1 - R / F). Hand case 1, gravity off: the plate pushes a free box of mass
+    # m = M; both move together, so after step n (box and plate at v_{n-1}, free plate velocity v_max)
+    # v_n = (M v_max + m v_{n-1}) / (M + m) = v_max (1 - 2^-n) and R_n = F 2^-n.
+    dt, v_max, area = 1e-3, 0.02, 1.0
+    world = grainbreak.World(dt, gravity=(0, 0, 0), tolerance=1e-12, max_iterations=100)
+    box = world.add_box((0, 0, 0), (0.5, 0.5, 0.5), density=1000.0)
+    plate = world.add_box((0, 0, 1.0), (0.5, 0.5, 0.5), density=10.0)
+    load = world.masses[box] * v_max / dt  # so that M = m
+    params = oedometer.OedometerParameters(box=(1.0, 1.0), max_size=0.04, n_grains=1, control="stress_implicit",
+                                           plate_speed=v_max, dt=dt, stress_start=load / area, stress_decade_time=1e12)
+    for n in range(1, 6):
+        oedometer._drive_plate(world, params, plate)
+        world.step()
+        reaction = world.reaction(plate)[2]
+        assert world.masses[plate] == pytest.approx(world.masses[box], rel=1e-9)
+        assert reaction / load == pytest.approx(2.0 ** -n, rel=1e-6)
+        assert -world.velocities[plate, 2] == pytest.approx(v_max * (1 - 2.0 ** -n), rel=1e-6)
+        assert -world.velocities[plate, 2] == pytest.approx(v_max * (1 - reaction / load), rel=1e-6)
+    # Hand case 2: the plate on a fixed box stops at once and carries the load, every step, while the
+    # load ramps (v = 0, R = F). (Not a bonded column: NLGS slows with the plate / subgrain mass ratio,
+    # docs/design.md, Oedometer.)
+    world = grainbreak.World(dt, gravity=(0, 0, 0), tolerance=1e-12, max_iterations=100)
+    world.add_box((0, 0, 0), (0.5, 0.5, 0.5), fixed=True)
+    plate = world.add_box((0, 0, 1.0), (0.5, 0.5, 0.5), density=10.0)
+    params = params.replace(stress_decade_time=0.005)
+    for _ in range(10):
+        load = oedometer.applied_stress(params, world.time) * area
+        oedometer._drive_plate(world, params, plate)
+        world.step()
+        assert world.reaction(plate)[2] == pytest.approx(load, rel=1e-9)
+        assert abs(world.velocities[plate, 2]) < 1e-9 * v_max
+    assert load > 50 * params.stress_start * area  # the ramp went through more than a decade
+    assert abs(world.positions[plate, 2] - 1.0) < 1e-9 * v_max * 10 * dt
 
 
 def test_curves_columns_and_csv(tiny_run):

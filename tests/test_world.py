@@ -121,6 +121,33 @@ def test_imposed_velocity_and_force():
     np.testing.assert_allclose(w.angular_velocities[plate], 0, atol=0)
 
 
+def test_set_mass_scales_the_inertia_changes_the_dynamics_and_names_bad_values():
+    w = grainbreak.World(1e-3, gravity=(0, 0, 0))
+    fixed = w.add_box((0, 0, -2), (0.5, 0.5, 0.5), fixed=True)
+    body = w.add_box((0, 0, 0), (0.5, 0.5, 0.05), density=1000.0)
+    m0, inertia0 = w.masses[body], w.inertia(body)
+    w.set_mass(body, 3 * m0)  # inertia scaled with the mass
+    assert w.masses[body] == 3 * m0
+    np.testing.assert_allclose(w.inertia(body), 3 * inertia0, rtol=1e-15)
+    w.set_mass(body, 2.0, inertia=(1.0, 2.0, 3.0))
+    np.testing.assert_array_equal(w.inertia(body), [1.0, 2.0, 3.0])
+    assert w.volumes[body] == pytest.approx(0.1)
+    # A force of 4 N on 2 kg for 100 steps of 1 ms: v = 2 m/s^2 x 0.1 s.
+    w.apply_force(body, (0.0, 4.0, 0.0))
+    w.step(100)
+    assert w.velocities[body, 1] == pytest.approx(0.2, rel=1e-12)
+    for mass in (0.0, -1.0, math.nan, math.inf):
+        with pytest.raises(ValueError, match=rf"set_mass: body {body}: mass must be finite and > 0"):
+            w.set_mass(body, mass)
+    with pytest.raises(ValueError, match=rf"set_mass: body {body}: inertia must be 3 finite principal moments > 0"):
+        w.set_mass(body, 1.0, inertia=(1.0, 0.0, 1.0))
+    with pytest.raises(ValueError, match=rf"set_mass: body {fixed} is fixed"):
+        w.set_mass(fixed, 1.0)
+    with pytest.raises(ValueError, match="unknown body index 7"):
+        w.set_mass(7, 1.0)
+    assert w.masses[body] == 2.0  # a refused call changes nothing
+
+
 def test_scaled_warm_start_keeps_the_hand_reactions_and_round_trips():
     """A cube of 6 bonded tetrahedra pressed on a fixed plate by a force ramp on a z-free plate
     above it (the crushing scene): with the warm start scaled by the load ratio each step

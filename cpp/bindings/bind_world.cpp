@@ -154,6 +154,10 @@ void bind_world(py::module_& m) {
           "apply_force", [](World& w, int body, const Vec3& force, const Vec3& torque) { w.apply_force(body, force, torque); },
           py::arg("body"), py::arg("force"), py::arg("torque") = Vec3::Zero(),
           "External force (N) at the centre of mass and torque (N m), world frame, kept until changed.")
+      .def("set_mass", &World::set_mass, py::arg("body"), py::arg("mass"), py::arg("inertia") = py::none(),
+           "Replaces a free body's mass (kg) and principal moments of inertia (3 values, kg m^2, in its "
+           "principal frame; None: the current ones scaled with the mass). The shape and volume stay. "
+           "InputError for a fixed body or a mass or moment that is not finite and > 0.")
       .def(
           "set_solver",
           [](World& w, std::optional<double> tolerance, std::optional<int> max_iterations, py::object criterion,

@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <numeric>
 #include <unordered_map>
 
@@ -154,6 +155,23 @@ void World::apply_force(int body, const Vec3& force, const Vec3& torque) {
   require_finite(torque, "apply_force: body " + std::to_string(body) + ": torque");
   drives_[body].force = force;
   drives_[body].torque = torque;
+}
+
+void World::set_mass(int body, double mass, std::optional<Vec3> inertia) {
+  check(body);
+  const std::string what = "set_mass: body " + std::to_string(body);
+  BodyModel& m = models_[body];
+  if (m.fixed) throw InputError(what + " is fixed (infinite mass)");
+  if (!(std::isfinite(mass) && mass > 0)) {
+    char buf[64];
+    std::snprintf(buf, sizeof buf, "%.6g", mass);
+    throw InputError(what + ": mass must be finite and > 0, got " + buf);
+  }
+  if (inertia && !(inertia->allFinite() && (inertia->array() > 0).all()))
+    throw InputError(what + ": inertia must be 3 finite principal moments > 0");
+  m.inertia = inertia ? *inertia : Vec3(m.inertia * (mass / m.mass));
+  m.mass = mass;
+  m.density = mass / m.shape.volume;
 }
 
 void World::set_solver(std::optional<double> tolerance, std::optional<int> max_iterations,

@@ -83,6 +83,11 @@ class World {
 
   void impose_velocity(int body, const std::array<bool, 6>& imposed, const Vec6& value);
   void apply_force(int body, const Vec3& force, const Vec3& torque);
+  // Replaces a free body's mass (kg) and principal moments of inertia (kg m^2, body frame; none:
+  // the current ones scaled with the mass), e.g. a servo plate whose mass follows its load
+  // (docs/design.md, Oedometer). InputError naming the body for a fixed body or a value that is
+  // not finite and > 0. The shape, and so the volume, stays; the density becomes mass / volume.
+  void set_mass(int body, double mass, std::optional<Vec3> inertia = std::nullopt);
   // Each setting given replaces the current one; the others stay.
   void set_solver(std::optional<double> tolerance = std::nullopt, std::optional<int> max_iterations = std::nullopt,
                   std::optional<StopCriterion> criterion = std::nullopt);

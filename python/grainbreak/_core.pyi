@@ -86,6 +86,10 @@ class World:
         """
         Total contact force on a body over the last step (N).
         """
+    def set_mass(self, body: typing.SupportsInt | typing.SupportsIndex, mass: typing.SupportsFloat | typing.SupportsIndex, inertia: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"] | None = None) -> None:
+        """
+        Replaces a free body's mass (kg) and principal moments of inertia (3 values, kg m^2, in its principal frame; None: the current ones scaled with the mass). The shape and volume stay. InputError for a fixed body or a mass or moment that is not finite and > 0.
+        """
     def set_pair_friction(self, material_a: str, material_b: str, mu: typing.SupportsFloat | typing.SupportsIndex) -> None:
         """
         Coulomb coefficient between two materials (as LMGC90's contact-behaviour tables).

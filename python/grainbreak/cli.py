@@ -219,7 +219,7 @@ def add_oedometer_parsers(sub):
     """The ``oedometer`` and ``plot`` subcommands (paper §4)."""
     import dataclasses
 
-    from .oedometer import HELP, PRESETS, OedometerParameters
+    from .oedometer import CONTROLS, HELP, PRESETS, OedometerParameters
 
     oed = sub.add_parser("oedometer", help="oedometric compression of breakable grains (paper §4, Figs. 4-9)",
                          description="Deposits a sample of breakable grains, compresses it for each cohesion (one "
@@ -247,7 +247,7 @@ def add_oedometer_parsers(sub):
         elif isinstance(value, bool):
             oed.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=meaning)
         elif f.name in ("control", "criterion", "solver_method"):
-            choices = {"control": ("strain", "stress"), "criterion": ("siconos", "velocity"),
+            choices = {"control": CONTROLS, "criterion": ("siconos", "velocity"),
                        "solver_method": ("nlgs", "hybrid")}[f.name]
             oed.add_argument(flag, choices=choices, default=None, help=meaning)
         elif f.name in ("breaking", "fractal_dimension", "young_modulus", "reference_speed"):

@@ -61,6 +61,10 @@ __all__ = ["OedometerParameters", "PRESETS", "preset", "make_sample", "deposit",
 
 EXPERIMENT = "oedometer"
 
+#: Compression controls: "strain" (constant plate speed), "stress" (load ramp through the explicit
+#: servo), "stress_implicit" (the same ramp and law, solved inside each step: a plate of finite mass).
+CONTROLS = ("strain", "stress", "stress_implicit")
+
 #: Columns of the curves CSV (MODEL.md §7), in order.
 CSV_COLUMNS = ("step", "time", "strain_v", "stress_v_top", "stress_v_bottom", "void_ratio", "bonds_remaining",
                "fragments", "breakage_ratio", "breakage_ratio_fractal", "displacement", "height",
@@ -191,8 +195,9 @@ class OedometerParameters:
             integer(name, minimum)
         if self.median_window % 2 == 0:
             raise ValueError(f"oedometer parameter median_window must be odd, got {self.median_window}")
-        if self.control not in ("strain", "stress"):
-            raise ValueError(f"oedometer parameter control must be 'strain' or 'stress', got {self.control!r}")
+        if self.control not in CONTROLS:
+            raise ValueError(f"oedometer parameter control must be one of {', '.join(map(repr, CONTROLS))}, "
+                             f"got {self.control!r}")
         if len(self.box) != 2 or not all(isinstance(b, numbers.Real) and math.isfinite(b) and b > 0 for b in self.box):
             raise ValueError(f"oedometer parameter box must be (Lx, Ly) in m, finite and > 0, got {self.box!r}")
         if min(self.box) <= self.max_size * self.cell_factor:
@@ -396,9 +401,19 @@ def _compression_world(params, meshes):
 
 
 def _drive_plate(world, params, plate, stress_top=0.0):
-    """Imposes the plate's velocity for the next step: constant (strain control) or the servo's
-    plate_speed x clip(1 - stress_top / sigma(t), 0, 1) (stress control)."""
+    """Drives the plate for the next step: an imposed speed, constant (strain control) or the servo's
+    plate_speed x clip(1 - stress_top / sigma(t), 0, 1) (stress control); or the implicit servo
+    (stress_implicit): the plate free in z, of mass M = F dt / plate_speed under the force F =
+    sigma(t) A, so that its velocity after the step is plate_speed x (1 - R / F), R the step's reaction."""
     speed = params.plate_speed
+    if params.control == "stress_implicit":
+        force = applied_stress(params, world.time) * params.box[0] * params.box[1]
+        world.set_mass(plate, force * params.dt / speed)
+        world.impose_velocity(plate, linear=(0.0, 0.0, None), angular=(0.0, 0.0, 0.0))
+        # The force that makes the free velocity -plate_speed whatever the last step's velocity v_z:
+        # v_z - dt F' / M = -plate_speed.
+        world.apply_force(plate, (0.0, 0.0, -force * (1.0 + float(world.velocities[plate][2]) / speed)))
+        return
     if params.control == "stress":
         speed *= min(1.0, max(0.0, 1.0 - stress_top / applied_stress(params, world.time)))
     world.impose_velocity(plate, linear=(0.0, 0.0, -speed), angular=(0.0, 0.0, 0.0))
@@ -723,7 +738,7 @@ def _compress(params, rf, meshes, loop, state, progress, vtk_dir, path):
                        stress_v_bottom=stress_bottom, void_ratio=void_ratio(lx, ly, height, solid),
                        bonds_remaining=intact / n_points if n_points else 1.0, fragments=count, breakage_ratio=br,
                        breakage_ratio_fractal=brf, displacement=plate_z0 - z, height=height,
-                       stress_applied=applied_stress(params, world.time) if params.control == "stress"
+                       stress_applied=applied_stress(params, world.time) if params.control != "strain"
                        else math.nan, sweeps=sweeps / n, unconverged=unconverged, solver_error=error, contacts=s["contacts"],
                        bond_points=s["bond_points"])
             if intact > loop["intact"]:
@@ -841,7 +856,9 @@ HELP = {
     "max_deposition_time": "deposition gives up after this simulated time, s",
     "weight_check_steps": "steps of the check of what the sample's own weight breaks",
     "cohesion": "intra-granular cohesion c_n = c_t, Pa (paper: 1e3, 1e5, 1e7)",
-    "control": "compression control: strain (imposed plate speed) or stress (load ramp)",
+    "control": "compression control: strain (imposed plate speed), stress (load ramp through a servo on the last "
+               "step's reaction) or stress_implicit (the same servo solved inside the step: a plate of mass "
+               "sigma(t) A dt / plate_speed under the force sigma(t) A)",
     "plate_speed": "top plate speed (strain control) or its largest speed (stress control's servo), m/s",
     "stress_start": "stress control: load at the start of the ramp, Pa",
     "stress_decade_time": "stress control: simulated time per decade of load, s",

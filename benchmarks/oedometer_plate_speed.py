@@ -1,0 +1,80 @@
+"""Does a loaded oedometer step converge when the plate does not push? (issue 9 §1)
+
+    python benchmarks/oedometer_plate_speed.py [--seed 1] [--cohesion 1e5] [--limit 3000] [--steps 20]
+
+The quick preset is compressed under its servo (oedometer_options' stepping loop) up to the first
+loaded step (sigma_v top > 5 kPa past strain 0.05). From that state, ``--steps`` steps are run
+again at ``--limit`` sweeps with the plate driven in each of these ways: the servo as in the run;
+held still (imposed speed 0); imposed at 0.1 and 0.01 x plate_speed; and the implicit servo
+(control="stress_implicit", a plate of mass sigma(t) A dt / plate_speed). Per variant: steps that
+reached the limit, mean sweeps per step, sigma_v top at the end, CPU s. If holding the plate
+still converges where the servo's speed does not, the imposed plate motion is what the solver
+cannot meet; if neither converges, the bonded packing under its load is.
+
+Prints everything (results go to benchmarks/results/intel-xeon-processor-2cpu/oedometer_plate_speed.txt
+by redirection). CPU seconds (time.process_time), the machine being shared.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import warnings
+
+import numpy as np
+
+from grainbreak import ConvergenceWarning, oedometer
+from oedometer_options import compression_steps  # (the script's folder is on sys.path)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--cohesion", type=float, default=1e5)
+    ap.add_argument("--limit", type=int, default=3000)
+    ap.add_argument("--steps", type=int, default=20)
+    args = ap.parse_args(argv)
+    params = oedometer.preset("quick", seed=args.seed, cohesion=args.cohesion)
+    sample = oedometer.prepare_sample(params)
+    world, info = oedometer._compression_world(params, sample["deposited"])
+    plate, area = info["plate"], params.box[0] * params.box[1]
+    last = 0.0
+    for strain, last in compression_steps(params, world, info):
+        if strain > 0.05 and last > 5e3:
+            break
+    print(f"seed {args.seed}, c = {args.cohesion:g} Pa: loaded state at step {world.step_count}, strain {strain:.4f}, "
+          f"sigma_v top {last / 1e3:.2f} kPa, sigma(t) {oedometer.applied_stress(params, world.time) / 1e3:.2f} kPa, "
+          f"{world.solver_stats['contacts']} points ({world.solver_stats['bond_points']} bond points)")
+    start = world.state()
+    v_servo = params.plate_speed * min(1.0, max(0.0, 1.0 - last / oedometer.applied_stress(params, world.time)))
+    variants = {"servo (as run)": None, "held still": 0.0, "0.1 x plate_speed": 0.1 * params.plate_speed,
+                "0.01 x plate_speed": 0.01 * params.plate_speed, "implicit servo": "implicit"}
+    for name, speed in variants.items():
+        world.restore(start)
+        world.set_solver(max_iterations=args.limit)
+        p = params.replace(control="stress_implicit") if speed == "implicit" else params
+        mass = world.masses[plate]
+        sweeps, capped, stress = [], 0, last
+        cpu = time.process_time()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            for _ in range(args.steps):
+                if speed is None or speed == "implicit":
+                    oedometer._drive_plate(world, p, plate, stress)
+                else:
+                    world.impose_velocity(plate, linear=(0.0, 0.0, -speed), angular=(0.0, 0.0, 0.0))
+                world.step()
+                stress = world.reaction(plate)[2] / area
+                s = world.solver_stats
+                sweeps.append(s["iterations"])
+                capped += not s["converged"]
+        cpu = time.process_time() - cpu
+        world.set_mass(plate, mass)
+        print(f"{name:20s}: {capped}/{args.steps} steps at the limit {args.limit}, {np.mean(sweeps):.0f} sweeps/step "
+              f"(min {min(sweeps)}), sigma_v top at the end {stress / 1e3:.2f} kPa, plate speed "
+              f"{-world.velocities[plate][2]:.2e} m/s, {cpu:.1f} CPU s", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
