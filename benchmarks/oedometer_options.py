@@ -1,6 +1,7 @@
 """Each convergence option's effect on the quick oedometer (issue 9 §1), measured separately.
 
     python benchmarks/oedometer_options.py [--seed 1] [--cohesion 1e5] [--strain 0.2] [--only NAME ...]
+        [--sample RESULTS]
 
 One deposited quick sample is compressed to ``--strain`` with the preset's settings and with one
 change at a time. Per option: steps, mean sweeps per step (all; loaded: sigma_v top > 1 kPa),
@@ -35,6 +36,8 @@ OPTIONS = {
     "velocity criterion 1e-2 V, limit 3000": dict(criterion="velocity", tolerance=1e-2, max_iterations=3000),
     "implicit servo": dict(control="stress_implicit"),
     "implicit servo, limit 3000": dict(control="stress_implicit", max_iterations=3000),
+    "equal subgrain masses": dict(subgrain_mass="equal"),
+    "equal subgrain masses, limit 3000": dict(subgrain_mass="equal", max_iterations=3000),
     "rigid fragments": dict(rigid_fragments=True),
     "rigid fragments, limit 3000": dict(rigid_fragments=True, max_iterations=3000),
 }
@@ -78,8 +81,10 @@ def main(argv=None):
     ap.add_argument("--cohesion", type=float, default=1e5)
     ap.add_argument("--strain", type=float, default=0.2)
     ap.add_argument("--only", nargs="+", default=None, choices=list(OPTIONS))
+    ap.add_argument("--sample", default=None, help="compress the deposited sample of this results file (no deposition)")
     args = ap.parse_args(argv)
-    sample = oedometer.prepare_sample(oedometer.preset("quick", seed=args.seed))
+    sample = (oedometer.load_sample(args.sample) if args.sample
+              else oedometer.prepare_sample(oedometer.preset("quick", seed=args.seed)))
     new = not OUT.exists()
     with OUT.open("a", newline="") as f:
         writer = None

@@ -1,12 +1,17 @@
 """Does a loaded oedometer step converge when the plate does not push? (issue 9 §1)
 
     python benchmarks/oedometer_plate_speed.py [--seed 1] [--cohesion 1e5] [--limit 3000] [--steps 20]
+        [--sample RESULTS] [--only NAME ...]
 
 The quick preset is compressed under its servo (oedometer_options' stepping loop) up to the first
 loaded step (sigma_v top > 5 kPa past strain 0.05). From that state, ``--steps`` steps are run
 again at ``--limit`` sweeps with the plate driven in each of these ways: the servo as in the run;
 held still (imposed speed 0); imposed at 0.1 and 0.01 x plate_speed; and the implicit servo
-(control="stress_implicit", a plate of mass sigma(t) A dt / plate_speed). Per variant: steps that
+(control="stress_implicit", a plate of mass sigma(t) A dt / plate_speed); and the servo / the held
+plate with every subgrain given the median subgrain mass (World.set_mass, inertia scaled with it:
+whether the spread of subgrain masses, 148 x on the quick sample, is what slows NLGS; a diagnostic,
+not a model). ``--sample`` compresses the deposited sample of a results file instead of depositing
+one (no new gmsh meshes). Per variant: steps that
 reached the limit, mean sweeps per step, sigma_v top at the end, CPU s. If holding the plate
 still converges where the servo's speed does not, the imposed plate motion is what the solver
 cannot meet; if neither converges, the bonded packing under its load is.
@@ -33,9 +38,11 @@ def main(argv=None):
     ap.add_argument("--cohesion", type=float, default=1e5)
     ap.add_argument("--limit", type=int, default=3000)
     ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--sample", default=None)
+    ap.add_argument("--only", nargs="+", default=None)
     args = ap.parse_args(argv)
     params = oedometer.preset("quick", seed=args.seed, cohesion=args.cohesion)
-    sample = oedometer.prepare_sample(params)
+    sample = oedometer.load_sample(args.sample) if args.sample else oedometer.prepare_sample(params)
     world, info = oedometer._compression_world(params, sample["deposited"])
     plate, area = info["plate"], params.box[0] * params.box[1]
     last = 0.0
@@ -48,12 +55,21 @@ def main(argv=None):
     start = world.state()
     v_servo = params.plate_speed * min(1.0, max(0.0, 1.0 - last / oedometer.applied_stress(params, world.time)))
     variants = {"servo (as run)": None, "held still": 0.0, "0.1 x plate_speed": 0.1 * params.plate_speed,
-                "0.01 x plate_speed": 0.01 * params.plate_speed, "implicit servo": "implicit"}
+                "0.01 x plate_speed": 0.01 * params.plate_speed, "implicit servo": "implicit",
+                "servo, equal subgrain masses": None, "held still, equal subgrain masses": 0.0}
+    bodies = np.append(info["subgrains"], plate)
+    masses = world.masses[bodies]
+    inertias = [world.inertia(int(i)) for i in bodies]
+    median = float(np.median(world.masses[info["subgrains"]]))
     for name, speed in variants.items():
+        if args.only is not None and name not in args.only:
+            continue
         world.restore(start)
         world.set_solver(max_iterations=args.limit)
         p = params.replace(control="stress_implicit") if speed == "implicit" else params
-        mass = world.masses[plate]
+        if "equal subgrain masses" in name:
+            for i in info["subgrains"]:
+                world.set_mass(int(i), median)
         sweeps, capped, stress = [], 0, last
         cpu = time.process_time()
         with warnings.catch_warnings():
@@ -69,7 +85,8 @@ def main(argv=None):
                 sweeps.append(s["iterations"])
                 capped += not s["converged"]
         cpu = time.process_time() - cpu
-        world.set_mass(plate, mass)
+        for i, m, inertia in zip(bodies, masses, inertias):
+            world.set_mass(int(i), float(m), inertia)
         print(f"{name:20s}: {capped}/{args.steps} steps at the limit {args.limit}, {np.mean(sweeps):.0f} sweeps/step "
               f"(min {min(sweeps)}), sigma_v top at the end {stress / 1e3:.2f} kPa, plate speed "
               f"{-world.velocities[plate][2]:.2e} m/s, {cpu:.1f} CPU s", flush=True)

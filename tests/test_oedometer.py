@@ -132,6 +132,27 @@ def test_implicit_servo_plate_speed_is_v_max_times_one_minus_reaction_over_load(
     assert abs(world.positions[plate, 2] - 1.0) < 1e-9 * v_max * 10 * dt
 
 
+def test_equal_subgrain_masses_keep_each_grain_mass():
+    # subgrain_mass="equal": every subgrain of a grain weighs the grain's mean subgrain mass (the
+    # grain's mass is kept), its inertia scaled by the same factor.
+    # Two cubes of 5 tetrahedra each: one central of volume a^3 / 3, four corners of a^3 / 6.
+    a = 0.02
+    corners = np.array([(i, j, k) for k in (0, 1) for j in (0, 1) for i in (0, 1)], dtype=float)
+    tets = np.array([[1, 2, 4, 7], [0, 1, 2, 4], [3, 1, 2, 7], [5, 1, 4, 7], [6, 2, 4, 7]])
+    meshes = [TetMesh(a * corners + (-a / 2, -a / 2, k * a), orient_tets(a * corners, tets)) for k in range(2)]
+    base = dict(box=(0.03, 0.03), max_size=0.02, cell_factor=1.01, n_grains=2, cohesion=1e6)
+    exact, info = oedometer._compression_world(oedometer.OedometerParameters(**base), meshes)
+    equal, _ = oedometer._compression_world(oedometer.OedometerParameters(**base, subgrain_mass="equal"), meshes)
+    sub, grain = info["subgrains"], info["grain_of"]
+    m0, m1 = exact.masses[sub], equal.masses[sub]
+    np.testing.assert_allclose(np.sort(m0[grain == 0]) / (2600 * a ** 3), [1 / 6] * 4 + [1 / 3], rtol=1e-12)
+    for g in (0, 1):
+        np.testing.assert_allclose(m1[grain == g], m0[grain == g].mean(), rtol=1e-14)
+        assert m1[grain == g].sum() == pytest.approx(m0[grain == g].sum(), rel=1e-14)
+    for k, i in enumerate(sub):
+        np.testing.assert_allclose(equal.inertia(int(i)), exact.inertia(int(i)) * m1[k] / m0[k], rtol=1e-14)
+
+
 def test_curves_columns_and_csv(tiny_run):
     params, path, summary = tiny_run
     curves = results.read_series(path, "curves")
@@ -311,6 +332,7 @@ def test_cli_end_to_end_and_resume_after_sigkill_is_bit_identical(tmp_path):
     (dict(control="load"), "control"),
     (dict(criterion="quad"), "criterion"),
     (dict(solver_method="newton"), "solver_method"),
+    (dict(subgrain_mass="light"), "subgrain_mass"),
     (dict(reference_speed=0.0), "reference_speed"),
     (dict(reference_speed=float("nan")), "reference_speed"),
 ])

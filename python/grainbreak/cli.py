@@ -246,9 +246,9 @@ def add_oedometer_parsers(sub):
             oed.add_argument(flag, type=type(value[0]), nargs=2, default=None, help=meaning)
         elif isinstance(value, bool):
             oed.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=meaning)
-        elif f.name in ("control", "criterion", "solver_method"):
+        elif f.name in ("control", "criterion", "solver_method", "subgrain_mass"):
             choices = {"control": CONTROLS, "criterion": ("siconos", "velocity"),
-                       "solver_method": ("nlgs", "hybrid")}[f.name]
+                       "solver_method": ("nlgs", "hybrid"), "subgrain_mass": ("exact", "equal")}[f.name]
             oed.add_argument(flag, choices=choices, default=None, help=meaning)
         elif f.name in ("breaking", "fractal_dimension", "young_modulus", "reference_speed"):
             oed.add_argument(flag, type=str if f.name == "breaking" else float, default=None, help=meaning)

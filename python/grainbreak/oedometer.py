@@ -151,6 +151,7 @@ class OedometerParameters:
     solver_method: str = "nlgs"
     young_modulus: float | None = None
     rigid_fragments: bool = False
+    subgrain_mass: str = "exact"
     output_every: int = 10
     gsd_every: int = 10
     vtk_every: int = 50
@@ -218,6 +219,8 @@ class OedometerParameters:
             raise ValueError(f"oedometer parameter criterion must be 'siconos' or 'velocity', got {self.criterion!r}")
         if not isinstance(self.rigid_fragments, (bool, np.bool_)):
             raise ValueError(f"oedometer parameter rigid_fragments must be True or False, got {self.rigid_fragments!r}")
+        if self.subgrain_mass not in ("exact", "equal"):
+            raise ValueError(f"oedometer parameter subgrain_mass must be 'exact' or 'equal', got {self.subgrain_mass!r}")
         if self.solver_method not in ("nlgs", "hybrid"):
             raise ValueError(f"oedometer parameter solver_method must be 'nlgs' or 'hybrid', got {self.solver_method!r}")
         if self.reference_speed is not None and not (isinstance(self.reference_speed, numbers.Real)
@@ -395,6 +398,12 @@ def _compression_world(params, meshes):
                           density=params.plate_density, material="plate")
     grains = [world.add_grain(m, params.density, params.cohesion, material="grain",
                               young_modulus=params.young_modulus)[1] for m in meshes]
+    if params.subgrain_mass == "equal":
+        # Every subgrain of a grain gets the grain's mean subgrain mass (inertia scaled with it).
+        for g in grains:
+            mean = float(world.masses[g].mean())
+            for i in g:
+                world.set_mass(int(i), mean)
     subgrains = np.concatenate(grains)
     return world, {"floor": walls[0], "walls": walls, "plate": plate, "subgrains": subgrains, "top": top,
                    "grain_of": np.repeat(np.arange(len(grains)), [len(g) for g in grains])}
@@ -872,6 +881,8 @@ HELP = {
     "breaking": "bond breaking rule of the World (default: the World's)",
     "criterion": "NLGS stopping criterion: siconos (Siconos' normalised error, the default) or velocity "
                  "(every point's velocity residual <= tolerance x reference_speed)",
+    "subgrain_mass": "compression: exact (each subgrain's own mass) or equal (every subgrain of a grain given the "
+                     "grain's mean subgrain mass, inertia scaled with it: a conditioning experiment)",
     "reference_speed": "velocity criterion's reference speed V, m/s (default: plate_speed)",
     "solver_method": "nlgs (sweeps, the default) or hybrid (NLGS + semismooth Newton; measured 20 CPU s per "
                      "loaded quick step: docs/design.md, Oedometer)",
