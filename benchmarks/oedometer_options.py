@@ -40,6 +40,9 @@ OPTIONS = {
     "equal subgrain masses, limit 3000": dict(subgrain_mass="equal", max_iterations=3000),
     "rigid fragments": dict(rigid_fragments=True),
     "rigid fragments, limit 3000": dict(rigid_fragments=True, max_iterations=3000),
+    "implicit servo, rigid fragments": dict(control="stress_implicit", rigid_fragments=True),
+    "implicit servo, rigid fragments, limit 3000": dict(control="stress_implicit", rigid_fragments=True,
+                                                        max_iterations=3000),
 }
 
 

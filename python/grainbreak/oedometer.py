@@ -32,6 +32,12 @@ One run = one cohesion = one HDF5 results file (:mod:`grainbreak.results`), writ
    within a step). Why not a constant speed (``control="strain"``, offered): once the rigid
    packing can neither rearrange nor break, an imposed speed has no solution, the reaction grows
    without bound and the steps stop converging (docs/design.md, crushing); the servo stops there.
+   ``control="stress_implicit"`` (offered) solves the same law inside the step: the plate is free in
+   z with mass sigma(t) A dt / ``plate_speed`` under the force sigma(t) A, so that it ends the step
+   at ``plate_speed`` x (1 - R / (sigma(t) A)), R the step's reaction (a problem that always has a
+   solution). Measured: it converges no more loaded steps than the explicit servo (NLGS slows with
+   the heavy plate, and a loaded step does not converge even with the plate held still;
+   docs/design.md, Oedometer).
    The run stops once sigma_v at the top (averaged over an output interval) reaches
    ``max_stress``, or at ``max_strain``. (With rigid grains the sample yields at the servo's
    largest speed until it jams, so sigma_top lags the ramp until then.)
@@ -92,7 +98,8 @@ class OedometerParameters:
     ``rest_energy`` 1e-5, ``rest_height_rate`` 0.01 /s, ``rest_window`` 0.05 s, ``max_deposition_time``
     5 s (a ValueError if the sample is not at rest by then), ``weight_check_steps`` 20.
     Compression: ``cohesion`` c_n = c_t (Pa), ``control`` "stress" (servo-driven load ramp, default)
-    | "strain" (constant speed); ``plate_speed`` 0.02 m/s, the strain control's speed and the servo's
+    | "strain" (constant speed) | "stress_implicit" (the servo's law solved inside each step, a plate of
+    mass sigma(t) A dt / plate_speed); ``plate_speed`` 0.02 m/s, the strain control's speed and the servo's
     largest (inertial number I = (v/H) d sqrt(rho/sigma) <= 5e-3 at 1 kPa, 5e-4 at 100 kPa on the
     paper sample); ``stress_start`` 1e2 Pa, ``stress_decade_time`` 0.2 s; ``plate_thickness`` 0.01 m,
     ``plate_density`` 2600 kg/m^3; ``max_strain`` 0.4 and ``max_stress`` 1e8 Pa (stop at whichever
@@ -104,7 +111,9 @@ class OedometerParameters:
     ``breaking``: the World's breaking rule (None: the World's default); ``young_modulus`` (Pa): elastic-brittle bonds
     (World.add_grain; None: rigid bonds, the paper's model); ``rigid_fragments``: the compression World's
     rigid-fragment step (World(..., rigid_fragments=True): an intact grain is one rigid body, its bonds
-    from a per-grain problem; docs/design.md, Rigid fragments; False, the default: the coupled step).
+    from a per-grain problem; docs/design.md, Rigid fragments; False, the default: the coupled step);
+    ``subgrain_mass`` "exact" (default) | "equal" (every subgrain of a grain given its grain's mean subgrain
+    mass, inertia scaled with it: a conditioning experiment, docs/design.md, Oedometer).
     Output: a row every ``output_every`` steps; GSD snapshot every ``gsd_every`` rows; VTK frame
     every ``vtk_every`` rows (default 50; 0: none; written by the command line beside the file); checkpoint every ``checkpoint_every`` steps; running median
     over ``median_window`` rows; ``fractal_dimension`` D of Einav's fractal final state (the extra
