@@ -7,8 +7,8 @@
 ``--mass-ratio``: a column of three bonded cubes (6 tetrahedra each, rigid bonds) under a free plate
 pressed by 10 N, gravity off, the plate's mass set to 1 to 1000 x the subgrains' (World.set_mass):
 NLGS sweeps in each of 5 steps to tolerance 1e-3 (limit 20 000). The implicit servo's plate weighs
-sigma(t) A dt / plate_speed: 81 kg at 1e5 Pa on the quick preset.
-
+sigma(t) A dt / plate_speed: 81 kg at 1e5 Pa on the quick preset. Then the implicit servo itself on
+that column (a 0.45 kg plate at 9 N, ramping a decade per 0.01 s), 12 steps at 300 sweeps.
 
 The quick preset is compressed under its servo (oedometer_options' stepping loop) up to the first
 loaded step (sigma_v top > 5 kPa past strain 0.05). From that state, ``--steps`` steps are run
