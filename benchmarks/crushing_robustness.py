@@ -12,7 +12,9 @@ Settings (name: what changes from the baseline, the crushing defaults):
   lmgc90_rate     LMGC90's rate 0.015 c (crushing.LMGC90_RATE_COEFFICIENT), lmgc90_rate_half: half it
   tol_1e-4        tolerance 1e-4 (LMGC90's usual)      tol_1e-7    tolerance 1e-7
   dt_half         dt 1e-5                              rate_half   load rate 0.0075 c
-  shuffle         each step's rows solved in a random order (World.row_order_seed)
+  shuffle         each step's rows solved in a random order (World.row_order_seed): the default
+                  since the crushing defaults shuffle (CrushingStudy.shuffle_rows), so now the baseline
+  fixed_order     each step's rows solved in assembly order (the default before; shuffle_rows=False)
   no_gravity      gravity off                          uncompensated  plate weight not compensated
   fixed_rate      load rate 1500 N/s at every cohesion (not scaled with c: LMGC90's rate at 100 kPa)
   fixed_rate_cap2 the same, censored at 2 c d^2 instead of crushing.MAX_LOAD_FACTOR c d^2 (at 10^4 kPa
@@ -23,8 +25,9 @@ Settings (name: what changes from the baseline, the crushing defaults):
                   the World's rigid-fragment step (an intact grain one rigid body, its bonds from a
                   per-grain min-norm problem: docs/design.md, Rigid fragments), at the defaults /
                   half the load rate / tolerance 1e-4 / dt 1e-5 (compared with rigid_fragments)
-  elastic, elastic_tol_1e-4, elastic_shuffle   elastic-brittle bonds, E = 1e9 Pa (World.add_grain's
-                  young_modulus), at tolerance 1e-6 / 1e-4 / with shuffled rows (issue #8 §1b)
+  elastic, elastic_tol_1e-4, elastic_shuffle, elastic_fixed_order   elastic-brittle bonds, E = 1e9 Pa
+                  (World.add_grain's young_modulus), at tolerance 1e-6 / 1e-4 / with shuffled rows (now
+                  the same as elastic) / rows in assembly order (issue #8 §1b)
 
   nice .venv/bin/python benchmarks/crushing_robustness.py --grains 5 --settings baseline,tol_1e-4
   (--meshes out/paper15/results.h5: crush the meshes of an earlier run; --out: folder of the CSV/PNG;
@@ -59,6 +62,7 @@ SETTINGS = {
     "lmgc90_rate_half": {"rate_coefficient": crushing.LMGC90_RATE_COEFFICIENT / 2},
     "previous_warm_start": {"warm_start": "previous"},
     "shuffle": {"shuffle_rows": True},
+    "fixed_order": {"shuffle_rows": False},
     "no_gravity": {"gravity": (0.0, 0.0, 0.0)},
     "uncompensated": {"compensate_plate_weight": False},
     "fixed_rate": {"fixed_load_rate": crushing.RATE_COEFFICIENT * 1e5},
@@ -67,6 +71,7 @@ SETTINGS = {
     "elastic": {"young_modulus": 1e9},
     "elastic_tol_1e-4": {"young_modulus": 1e9, "tolerance": 1e-4},
     "elastic_shuffle": {"young_modulus": 1e9, "shuffle_rows": True},
+    "elastic_fixed_order": {"young_modulus": 1e9, "shuffle_rows": False},
     "subgrains_8": {"n_subgrains": 8},
     "subgrains_20": {"n_subgrains": 20},
     "rigid_fragments": {"rigid_fragments": True},

@@ -10,7 +10,8 @@ the median over grains of |force / reference force - 1| and of the ratio (grains
   nice .venv/bin/python benchmarks/crushing_speed.py --meshes out/paper15/results.h5 --csv new.csv
   nice .venv/bin/python benchmarks/crushing_speed.py --meshes out/paper15/results.h5 --csv half.csv \\
       --reference new.csv rate_coefficient=0.0075
-  (overrides: warm_start='previous' max_iterations=5000 young_modulus=1e9 'cohesions=(1e5,)' ...)
+  (overrides: warm_start='previous' max_iterations=5000 young_modulus=1e9 'cohesions=(1e5,)'
+  shuffle_rows=False (rows in assembly order, the default before the seeded shuffled order) ...)
 """
 from __future__ import annotations
 

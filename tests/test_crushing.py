@@ -1,5 +1,6 @@
 """Single-grain crushing (paper §3, Fig. 3): the protocol, the study, the CLI, bad input."""
 import csv
+import dataclasses
 import math
 import warnings
 
@@ -85,15 +86,14 @@ def test_reactions_equal_the_load_until_the_split(grains):
     assert r.fragments >= 2 and 0 < r.broken_fraction < 1
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "measured on this grain as meshed since the convex hull's canonical vertex order (docs/design.md, Determinism): "
-    "7 of 3 885 steps reach the 500-sweep cap, the worst at 1.84e-6 = 1.84 x the tolerance (2 000 sweeps: 2 steps, "
-    "1.34e-6; 5 000: none, but the force moves from 11.7 N to 6.3 N and 4.5 N with the cap)"))
 def test_capped_steps_stall_just_above_the_tolerance(grains):
     # Steps that reach the sweep cap (crushing.MAX_ITERATIONS) stall at NLGS's floor just above the
-    # tolerance (docs/design.md, Crushing); none may be left far from it.
+    # tolerance (docs/design.md, Crushing); none may be left far from it. In the default (seeded
+    # shuffled) row order, measured: 5 of 5 908 steps reach the cap, the worst at 1.14e-6. In the
+    # assembly order (row_order_seed=None) this was a strict xfail: 7 of 3 885 steps, the worst at
+    # 1.84e-6 (2 000 sweeps: 1.34e-6; 5 000: none, but the force moved from 11.7 N to 6.3 N and 4.5 N).
     r = crushing.crush(grains[1], 1e4, trace_every=50)
-    assert r.worst_error < 1.5 * crushing.DEFAULT_TOLERANCE
+    assert r.unconverged_steps > 0 and r.worst_error < 1.5 * crushing.DEFAULT_TOLERANCE
 
 
 def test_a_crush_is_the_same_whatever_the_process_did_before(grains, churn_cgal_allocations):
@@ -241,6 +241,42 @@ def test_the_study_is_reproducible_whatever_the_workers(quick_table, cli_run):
             np.testing.assert_array_equal(column, table.runs[name], err_msg=name)
     for name, column in quick_table.summary.items():
         np.testing.assert_array_equal(column, table.summary[name], err_msg=name)
+
+
+def test_rows_are_shuffled_by_default_from_a_seed_of_each_run(quick, grains, quick_table):
+    """The study's default row order is a seeded shuffle, one seed per run from (seed, grain,
+    index, cohesion): the first grain crushed alone at one cohesion is the study's run of it bit for
+    bit (its seed depends on no other run), crush() with that seed is the same run, and the assembly
+    order (shuffle_rows=False, crush's row_order_seed=None) is another path to another number."""
+    g, c = grains[0], 1e4
+    assert quick.shuffle_rows and crushing.CrushingStudy().shuffle_rows
+    alone = crushing.study([g], [c], quick, workers=1, progress=False).runs
+    row = np.flatnonzero((quick_table.runs["grain"] == 0) & (quick_table.runs["cohesion"] == c))
+    for name, column in quick_table.runs.items():
+        if name not in ("seconds", "cpu_seconds"):
+            np.testing.assert_array_equal(alone[name], column[row], err_msg=name)
+    seed = crushing._run_seed(quick.seed, 0, c)
+    direct = crushing.crush(g, c, quick.load_rate(g, c), tolerance=quick.tolerance, row_order_seed=seed)
+    assert (direct.force, direct.sweeps, direct.split_step) == (alone["force"][0], alone["sweeps"][0],
+                                                                alone["split_step"][0])
+    fixed = crushing.study([g], [c], dataclasses.replace(quick, shuffle_rows=False), workers=1, progress=False).runs
+    assembly = crushing.crush(g, c, quick.load_rate(g, c), tolerance=quick.tolerance, row_order_seed=None)
+    assert (assembly.force, assembly.sweeps) == (fixed["force"][0], fixed["sweeps"][0])
+    assert assembly.sweeps != direct.sweeps and assembly.force != direct.force
+
+
+def test_cli_fixed_row_order(monkeypatch, tmp_path):
+    seen = []
+
+    def fake_run_study(parameters, output, **kwargs):
+        seen.append(parameters)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(crushing, "run_study", fake_run_study)
+    for argv, shuffled in (([], True), (["--fixed-row-order"], False)):
+        with pytest.raises(KeyboardInterrupt):
+            cli.run_crush(cli_args(["--preset", "quick", "--out", str(tmp_path), *argv]))
+        assert seen[-1].shuffle_rows is shuffled
 
 
 def test_cli_writes_readable_results(cli_run, quick):

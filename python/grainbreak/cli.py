@@ -168,7 +168,9 @@ def add_crush_parser(sub):
     crush.add_argument("--tolerance", type=float, help=f"NLGS tolerance (default {crushing.DEFAULT_TOLERANCE:g})")
     crush.add_argument("--rule", choices=("status", "motion"), help="bond breaking rule (default status: LMGC90's)")
     crush.add_argument("--young-modulus", type=float, help="Pa: elastic-brittle bonds instead of rigid ones")
-    crush.add_argument("--shuffle-rows", action="store_true", help="solve each step's rows in a random order (robustness)")
+    crush.add_argument("--fixed-row-order", action="store_true",
+                       help="solve each step's rows in assembly order (earlier versions) instead of the default "
+                            "seeded random order drawn per run from (seed, grain, cohesion)")
     crush.add_argument("--no-gravity", action="store_true", help="gravity off (default -9.81 m/s^2 along z)")
     crush.add_argument("--uncompensated", action="store_true", help="do not compensate the upper plate's weight")
     crush.add_argument("--meshes", help="crush the grains stored in this results.h5 of an earlier crush run instead of "
@@ -191,8 +193,8 @@ def run_crush(args):
             overrides[name] = value
     if args.cohesions is not None:
         overrides["cohesions"] = tuple(1e3 * c for c in args.cohesions)
-    if args.shuffle_rows:
-        overrides["shuffle_rows"] = True
+    if args.fixed_row_order:
+        overrides["shuffle_rows"] = False
     if args.no_gravity:
         overrides["gravity"] = (0.0, 0.0, 0.0)
     if args.uncompensated:

@@ -48,7 +48,12 @@ step's impulses scaled by the ratio of the force on the grain to come to the las
 (WARM_START "scaled": under the linear ramp a static grain's impulses grow with that force, so
 the guess is already the new solution where the distribution does not change) and stops after
 MAX_ITERATIONS sweeps (the steps that reach it sit at NLGS's floor, about 1.05 x the tolerance;
-counted in ``unconverged_steps``, the largest error in ``worst_error``).
+counted in ``unconverged_steps``, the largest error in ``worst_error``); each step's rows are
+solved in a seeded random order (``row_order_seed`` ROW_ORDER_SEED; World.row_order_seed: a
+permutation drawn from (seed, step), the same on every platform, so a rerun is the same bit for
+bit): NLGS stalls at the sweep cap far less often in that order than in the assembly order, which
+made the 75 crushes of the paper preset ~2 x cheaper at the same tolerance and cap with medians
+within their noise (docs/design.md, Crushing); ``row_order_seed=None`` gives the assembly order.
 
 **Study** (:class:`CrushingStudy`, :func:`study`, :func:`run_study`; CLI ``grainbreak crush``): grains
 of the paper's generator meshed with gmsh in the calling process (workers get the meshes, which
@@ -75,7 +80,8 @@ from .grains import diameter as _diameter
 
 __all__ = ["CrushResult", "crush", "default_load_rate", "largest_fragment_fraction", "rest_on_stable_face", "CrushingStudy", "StudyTable",
            "study", "run_study", "read_grains", "read_table", "plot_figure", "PRESETS", "PAPER_VALUES", "LMGC90_MEDIANS", "RATE_COEFFICIENT",
-           "LMGC90_RATE_COEFFICIENT", "DEFAULT_TOLERANCE", "PLATE_DENSITY", "MAX_LOAD_FACTOR", "QUASI_STATIC_FALL"]
+           "LMGC90_RATE_COEFFICIENT", "DEFAULT_TOLERANCE", "PLATE_DENSITY", "MAX_LOAD_FACTOR", "QUASI_STATIC_FALL",
+           "ROW_ORDER_SEED"]
 
 #: LMGC90's load rate in issue #8: 0.015 x c N/s (c in Pa), i.e. m^2/s, for the 4 cm grains.
 LMGC90_RATE_COEFFICIENT = 0.015
@@ -104,6 +110,10 @@ WARM_START = "scaled"
 #: reaches it has stalled near 1.05 x the tolerance (measured: the error after 100, 300, 1000, 2000
 #: and 5000 sweeps was the same to 2 %); 5000 instead cost 2 x the CPU (docs/design.md, Crushing).
 MAX_ITERATIONS = 500
+#: Default row order of a crush's solves: each step's rows in the random order World.row_order_seed
+#: draws from (this seed, the step); None would be the assembly order. The study draws one seed per
+#: run from (its seed, grain, cohesion) instead (CrushingStudy.shuffle_rows).
+ROW_ORDER_SEED = 0
 
 #: The paper's two quoted breakage forces (§3 text: "increases from 13N to 1500N"), N by cohesion in Pa.
 PAPER_VALUES = {1e3: 13.0, 1e7: 1500.0}
@@ -198,7 +208,7 @@ class CrushResult:
 def crush(mesh, cohesion, load_rate=None, *, dt=2e-5, density=2700.0, friction=0.5, plate_half_extents=None,
           plate_density=PLATE_DENSITY, compensate_plate_weight=True, gravity=(0.0, 0.0, -9.81), tolerance=None,
           failure_fraction=None,
-          max_steps=None, breaking="status", trace_every=20, row_order_seed=None, young_modulus=None,
+          max_steps=None, breaking="status", trace_every=20, row_order_seed=ROW_ORDER_SEED, young_modulus=None,
           max_iterations=MAX_ITERATIONS, max_load_factor=MAX_LOAD_FACTOR, warm_start=WARM_START,
           rigid_fragments=False):
     """Crushes a grain between two plates (module docstring: protocol, breakage force, bounds).
@@ -210,8 +220,10 @@ def crush(mesh, cohesion, load_rate=None, *, dt=2e-5, density=2700.0, friction=0
     compensate_plate_weight: push the plate up by its weight. gravity (m/s^2).
     tolerance: NLGS tolerance, default DEFAULT_TOLERANCE. max_steps: default enough to reach
     max_load_factor x c d^2 plus the grain's weight. breaking: the bond rule, "status" (LMGC90's,
-    the default) or "motion". trace_every: steps between trace rows. row_order_seed: None, or an
-    integer: solve each step's rows in a random order (World.row_order_seed). young_modulus: Pa,
+    the default) or "motion". trace_every: steps between trace rows. row_order_seed: an integer
+    >= 0 (default ROW_ORDER_SEED): solve each step's rows in the random order World.row_order_seed
+    draws from (seed, step), deterministic (the same seed gives the same run bit for bit); None:
+    in assembly order (the fixed order of earlier versions). young_modulus: Pa,
     elastic-brittle bonds (World.add_grain) instead of rigid ones, when the World offers them.
     failure_fraction: None (the grain fails at its first split) or f in (0, 1]: it fails when its
     largest fragment holds less than f of its mass (module docstring).
@@ -400,8 +412,10 @@ class CrushingStudy:
     N/s (m^2/s; None: RATE_COEFFICIENT); fixed_load_rate: N/s at every cohesion instead (not
     scaled with c). dt (s), tolerance (None: DEFAULT_TOLERANCE), breaking rule, density and
     plate_density (kg/m^3), friction, gravity (m/s^2), compensate_plate_weight, max_load_factor
-    (max_steps reaches max_load_factor x c d^2), shuffle_rows (each run solves its rows in a random
-    order drawn from (seed, grain, cohesion)), young_modulus (Pa: elastic-brittle bonds; None:
+    (max_steps reaches max_load_factor x c d^2), shuffle_rows (default True: each run solves its
+    rows in a random order, World.row_order_seed, its seed drawn from (seed, grain index, cohesion
+    value), so a run is the same whatever other grains or cohesions the study has; False: the
+    assembly order), failure_fraction (crush's; None: the first split), young_modulus (Pa: elastic-brittle bonds; None:
     rigid), trace_every (steps), rigid_fragments (the World's rigid-fragment step; False: the
     coupled step, the default).
     """
@@ -425,7 +439,8 @@ class CrushingStudy:
     gravity: tuple = (0.0, 0.0, -9.81)
     compensate_plate_weight: bool = True
     max_load_factor: float = MAX_LOAD_FACTOR
-    shuffle_rows: bool = False
+    shuffle_rows: bool = True
+    failure_fraction: float | None = None
     young_modulus: float | None = None
     trace_every: int = 20
     warm_start: str = WARM_START
@@ -442,6 +457,8 @@ class CrushingStudy:
         _positive("tolerance", self.tolerance, allow_none=True)
         _positive("max_load_factor", self.max_load_factor)
         _positive("young_modulus", self.young_modulus, allow_none=True)
+        if self.failure_fraction is not None and not 0 < _positive("failure_fraction", self.failure_fraction) <= 1:
+            raise ValueError(f"failure_fraction must be None or in (0, 1], got {self.failure_fraction!r}")
         if self.breaking not in ("status", "motion"):
             raise ValueError(f"breaking must be 'status' or 'motion', got {self.breaking!r}")
         if self.warm_start not in WARM_STARTS:
@@ -507,7 +524,8 @@ def _run_one(job):
 
 _RUN_COLUMNS = ("grain", "cohesion", "subgrains", "force", "applied_at_split", "held_load", "peak_reaction",
                 "split_step", "steps", "fragments", "broken_fraction", "unconverged_steps", "worst_error", "dynamic",
-                "max_kinetic_ratio", "censored", "load_rate", "sweeps", "seconds", "cpu_seconds")
+                "max_kinetic_ratio", "censored", "load_rate", "sweeps", "first_split_load", "largest_fragment", "seconds",
+                "cpu_seconds")
 #: Columns of the summary table (per cohesion; statistics over the runs that split, std with ddof = 1).
 SUMMARY_COLUMNS = ("cohesion", "n", "n_split", "n_censored", "n_dynamic", "mean", "std", "median", "min", "max")
 
@@ -561,8 +579,10 @@ def summarize(runs):
     return {k: np.asarray(v) for k, v in out.items()}
 
 
-def _run_seed(seed, grain, j):
-    return int(np.random.SeedSequence([seed, grain, j]).generate_state(1, dtype=np.uint32)[0])
+def _run_seed(seed, grain, cohesion):
+    """A run's row-order seed, from the study's seed, the grain's index and the cohesion (its float64 bits)."""
+    bits = int(np.float64(cohesion).view(np.uint64))
+    return int(np.random.SeedSequence([seed, grain, bits]).generate_state(1, dtype=np.uint32)[0])
 
 
 def study(grains, cohesions, parameters=None, *, workers=None, output=None, progress=True):
@@ -592,9 +612,10 @@ def study(grains, cohesions, parameters=None, *, workers=None, output=None, prog
             kwargs = dict(cohesion=c, load_rate=p.load_rate(g, c), dt=p.dt, density=p.density, friction=p.friction,
                           plate_density=p.plate_density, compensate_plate_weight=p.compensate_plate_weight,
                           gravity=p.gravity, tolerance=p.tolerance, breaking=p.breaking, trace_every=p.trace_every,
-                          row_order_seed=_run_seed(p.seed, i, j) if p.shuffle_rows else None,
+                          row_order_seed=_run_seed(p.seed, i, c) if p.shuffle_rows else None,
                           young_modulus=p.young_modulus, max_load_factor=p.max_load_factor, warm_start=p.warm_start,
-                          max_iterations=p.max_iterations, rigid_fragments=p.rigid_fragments)
+                          max_iterations=p.max_iterations, rigid_fragments=p.rigid_fragments,
+                          failure_fraction=p.failure_fraction)
             jobs.append((len(jobs), i, j, np.array(g.points), np.array(g.tets), kwargs))
     results = [None] * len(jobs)
     writer = _StudyWriter(output, p, grains, cohesions) if output is not None else None
