@@ -20,9 +20,10 @@ definitions of the breakage force:
   (--analyse: only read the two results.h5 of --out again; overrides name=value: CrushingStudy fields
   of both studies, e.g. shuffle_rows=False)
 
-Writes <out>/rate/ and <out>/half/ (each a study's results.h5, runs.csv, summary.csv, fig3.png) and
-the CSV: one row per definition and cohesion (n grains with a number in both runs, median change,
-median ratio, medians of both runs) and prints it.
+Writes <out>/rate/ and <out>/half/ (each a study's results.h5, runs.csv, summary.csv, fig3.png),
+<out>/rate_definitions_runs.csv (each grain's force by each definition at both rates) and the CSV:
+one row per definition and cohesion (n grains with a number in both runs, median change, median
+ratio, medians of both runs), which it prints.
 """
 from __future__ import annotations
 
@@ -121,7 +122,13 @@ def main(argv=None):
             print(f"{name}: {len(r['grain'])} crushes, {time.perf_counter() - t0:.1f} s wall, "
                   f"{r['cpu_seconds'].sum():.1f} CPU s, {int(r['steps'].sum())} steps, {int(r['sweeps'].sum())} "
                   f"sweeps, {int(r['unconverged_steps'].sum())} capped steps", flush=True)
-    rows = compare(forces(out / "rate" / "results.h5"), forces(out / "half" / "results.h5"))
+    rate, half = forces(out / "rate" / "results.h5"), forces(out / "half" / "results.h5")
+    with open(out / "rate_definitions_runs.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["grain", "cohesion", *(f"{d}_{r}" for d in DEFINITIONS for r in ("rate", "half"))])
+        for key in sorted(rate["first_split"], key=lambda k: (k[1], k[0])):
+            w.writerow([key[0], key[1], *(repr(x[d].get(key, np.nan)) for d in DEFINITIONS for x in (rate, half))])
+    rows = compare(rate, half)
     path = Path(args.csv) if args.csv else out / "rate_definitions.csv"
     with open(path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=COLUMNS)

@@ -52,8 +52,8 @@ counted in ``unconverged_steps``, the largest error in ``worst_error``); each st
 solved in a seeded random order (``row_order_seed`` ROW_ORDER_SEED; World.row_order_seed: a
 permutation drawn from (seed, step), the same on every platform, so a rerun is the same bit for
 bit): NLGS stalls at the sweep cap far less often in that order than in the assembly order, which
-made the 75 crushes of the paper preset ~2 x cheaper at the same tolerance and cap with medians
-within their noise (docs/design.md, Crushing); ``row_order_seed=None`` gives the assembly order.
+made the 75 crushes of the paper preset 2.4 x cheaper in CPU at the same tolerance and cap, with
+medians within their noise (docs/design.md, Crushing); ``row_order_seed=None`` gives the assembly order.
 
 **Study** (:class:`CrushingStudy`, :func:`study`, :func:`run_study`; CLI ``grainbreak crush``): grains
 of the paper's generator meshed with gmsh in the calling process (workers get the meshes, which
@@ -86,9 +86,10 @@ __all__ = ["CrushResult", "crush", "default_load_rate", "largest_fragment_fracti
 #: LMGC90's load rate in issue #8: 0.015 x c N/s (c in Pa), i.e. m^2/s, for the 4 cm grains.
 LMGC90_RATE_COEFFICIENT = 0.015
 #: Default load rate: RATE_COEFFICIENT x c x (d / REFERENCE_SIZE)^2 N/s (c in Pa, d the grain's diameter).
-#: Halving it moves each grain's force by a median over the 15 grains of 16-32 % (per cohesion)
-#: with rigid bonds (docs/design.md, Crushing): not the <= 10 % sought, and no more than other
-#: changes of the solver's path (the sweep cap, the warm start) do at the same rate.
+#: Halving it moves each grain's force by a median over the 15 grains of 23-36 % (per cohesion)
+#: with rigid bonds in the default shuffled row order (16-32 % in the assembly order on earlier
+#: meshes; docs/design.md, Crushing): not the <= 10 % sought, and no more than other changes of the
+#: solver's path (the row-order seeds, the sweep cap, the warm start) do at the same rate.
 RATE_COEFFICIENT = 0.015
 REFERENCE_SIZE = 0.04
 #: Default density of the upper plate (kg/m^3): a 12 x 12 x 2 cm plate of 2.9 g, about one subgrain's
