@@ -53,7 +53,8 @@ solved in a seeded random order (``row_order_seed`` ROW_ORDER_SEED; World.row_or
 permutation drawn from (seed, step), the same on every platform, so a rerun is the same bit for
 bit): NLGS stalls at the sweep cap far less often in that order than in the assembly order, which
 made the 75 crushes of the paper preset 2.4 x cheaper in CPU at the same tolerance and cap, with
-medians within their noise (docs/design.md, Crushing); ``row_order_seed=None`` gives the assembly order.
+medians within their noise (docs/design.md, Crushing); ``row_order_seed=None`` gives the assembly
+order.
 
 **Study** (:class:`CrushingStudy`, :func:`study`, :func:`run_study`; CLI ``grainbreak crush``): grains
 of the paper's generator meshed with gmsh in the calling process (workers get the meshes, which
@@ -416,9 +417,9 @@ class CrushingStudy:
     (max_steps reaches max_load_factor x c d^2), shuffle_rows (default True: each run solves its
     rows in a random order, World.row_order_seed, its seed drawn from (seed, grain index, cohesion
     value), so a run is the same whatever other grains or cohesions the study has; False: the
-    assembly order), failure_fraction (crush's; None: the first split), young_modulus (Pa: elastic-brittle bonds; None:
-    rigid), trace_every (steps), rigid_fragments (the World's rigid-fragment step; False: the
-    coupled step, the default).
+    assembly order), failure_fraction (crush's; None: the first split), young_modulus (Pa:
+    elastic-brittle bonds; None: rigid), trace_every (steps), rigid_fragments (the World's
+    rigid-fragment step; False: the coupled step, the default).
     """
 
     n_grains: int = 15
