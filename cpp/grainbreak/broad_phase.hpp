@@ -1,5 +1,6 @@
 // Broad phase: candidate pairs whose enlarged bounding boxes overlap, in time linear in the bodies.
 #pragma once
+#include <algorithm>
 #include <cstdint>
 #include <utility>
 #include <vector>
@@ -67,10 +68,13 @@ void BroadPhase::find_pairs(const std::vector<Aabb>& boxes, Skip skip, std::vect
     cell_range(boxes[i], lo, hi);
     for_each_cell(lo, hi, [&](const int32_t c[3]) {
       const uint32_t b = bucket(c);
-      for (uint32_t e = bucket_start_[b]; e < bucket_start_[b + 1]; ++e) {
-        const Entry& en = entries_[e];
-        const int j = en.body;
-        if (j <= i || en.cell[0] != c[0] || en.cell[1] != c[1] || en.cell[2] != c[2]) continue;
+      // A bucket's entries are in increasing body order (counting sort, stable): start past i.
+      const Entry* const begin = entries_.data() + bucket_start_[b];
+      const Entry* const end = entries_.data() + bucket_start_[b + 1];
+      for (const Entry* en = std::upper_bound(begin, end, i, [](int body, const Entry& x) { return body < x.body; });
+           en != end; ++en) {
+        const int j = en->body;
+        if (en->cell[0] != c[0] || en->cell[1] != c[1] || en->cell[2] != c[2]) continue;
         if (!boxes[i].overlaps(boxes[j])) continue;
         // Report only from the cell holding the lower corner of the two boxes' intersection.
         const Vec3 corner = boxes[i].lo.cwiseMax(boxes[j].lo);

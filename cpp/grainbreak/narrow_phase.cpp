@@ -515,6 +515,7 @@ bool best_edge_axis(const BodyView& A, const BodyView& B, double alert, EdgeAxis
     n1x[eb] = n1.x(), n1y[eb] = n1.y(), n1z[eb] = n1.z();
   }
   ScratchArray<int64_t, 64> crossing(neb);
+  ScratchArray<int, 64> crossed(neb);
   const double alert_key = alert * std::abs(alert);
   double best_key = 0, best_len2 = 1, best_h = 0;
   for (int ea = 0; ea < nea; ++ea) {
@@ -522,10 +523,17 @@ bool best_edge_axis(const BodyView& A, const BodyView& B, double alert, EdgeAxis
     const Vec3 ua = A.vertices[sa.edges[ea][1]] - pa;
     const Vec3 &na0 = A.normals[sa.edge_faces[ea][0]], &na1 = A.normals[sa.edge_faces[ea][1]];
     gauss_arcs_cross(soa.data(), neb, ua, na0, na1, crossing.data());
+    // The crossing edges of B, in increasing order, gathered without a branch (few edges cross:
+    // a branch per edge mispredicts; docs/design.md, Cost of a step).
+    int num_crossed = 0;
+    for (int eb = 0; eb < neb; ++eb) {
+      crossed[num_crossed] = eb;
+      num_crossed += int(crossing[eb]);
+    }
     const double ua2 = ua.squaredNorm();
     const Vec3 outward = na0 + na1;
-    for (int eb = 0; eb < neb; ++eb) {
-      if (!crossing[eb]) continue;
+    for (int c = 0; c < num_crossed; ++c) {
+      const int eb = crossed[c];
       // Separation s = h / |axis| along the axis oriented from A outward, compared through
       // the monotone key s|s| = h|h| / |axis|^2 cross-multiplied: no square root or division.
       const Vec3 ub(ux[eb], uy[eb], uz[eb]);

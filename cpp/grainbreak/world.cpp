@@ -5,7 +5,6 @@
 #include <chrono>
 #include <cmath>
 #include <numeric>
-#include <unordered_map>
 
 #include "grainbreak/row_problem.hpp"
 
@@ -101,11 +100,20 @@ void World::check_pair_materials() {
         throw InputError("set_pair_friction: no body has material '" + material_names_[k] +
                          "' (materials of the bodies: " + known + ")");
       }
+  // The coefficients as a dense table: assembly looks one up per manifold and per bond.
+  const size_t nm = material_names_.size();
+  friction_table_.assign(nm * nm, settings_.friction);
+  for (const auto& [pair, mu] : pair_friction_) {
+    friction_table_[pair.first * nm + pair.second] = mu;
+    friction_table_[pair.second * nm + pair.first] = mu;
+  }
   materials_checked_ = true;
 }
 
 double World::pair_friction(int body_a, int body_b) const {
   const int a = models_[body_a].material, b = models_[body_b].material;
+  const size_t nm = material_names_.size();
+  if (materials_checked_ && friction_table_.size() == nm * nm) return friction_table_[a * nm + b];
   const auto it = pair_friction_.find({std::min(a, b), std::max(a, b)});
   return it == pair_friction_.end() ? settings_.friction : it->second;
 }
@@ -210,7 +218,7 @@ void World::detect(const std::vector<Pose>& poses, double alert) {
   // one fragment (held rigidly by intact bonds; docs/design.md explains the choice).
   const std::vector<int>& fragment = fragments();
   broad_phase_.find_pairs(
-      boxes_, [&](int a, int b) { return (immovable(a) && immovable(b)) || fragment[a] == fragment[b]; }, pairs_);
+      boxes_, [&](int a, int b) { return fragment[a] == fragment[b] || (immovable(a) && immovable(b)); }, pairs_);
   stats_.pairs_tested = int(pairs_.size());
   manifolds_.clear();
   manifold_pairs_.clear();
@@ -263,8 +271,11 @@ void World::assemble_bonds(const std::vector<Pose>& poses, const std::vector<Inv
       BondPoint& bp = bond.points[p];
       const Vec3 xa = poses[a].x + poses[a].R * bp.local_a;
       const Vec3 xb = poses[b].x + poses[b].R * bp.local_b;
-      ContactRow row;
-      if (!fill_row(row, a, b, C, 0.5 * (xa + xb), n.dot(xb - xa), poses, inv)) continue;
+      ContactRow& row = rows_.emplace_back();
+      if (!fill_row(row, a, b, C, 0.5 * (xa + xb), n.dot(xb - xa), poses, inv)) {
+        rows_.pop_back();
+        continue;
+      }
       if (bp.intact) {
         // Intact: tension up to c_n S and the cone |tau| <= c_t + (c_t/c_n) sigma, on shifted variables.
         row.shift = bond.cohesion_n * bp.area * h;
@@ -286,7 +297,6 @@ void World::assemble_bonds(const std::vector<Pose>& poses, const std::vector<Inv
       }
       row.local = make_local_problem(row.local.W, row.mu);
       row.r = C.transpose() * (warm_start_scale_ * bp.impulse);
-      rows_.push_back(row);
       bond_rows_.emplace_back(int(k), int(p));
     }
   }
@@ -296,6 +306,7 @@ void World::assemble(const std::vector<Pose>& poses, const std::vector<InverseMa
   rows_.clear();
   records_.clear();
   warm_next_.clear();
+  warm_runs_.clear();
   warm_used_.assign(warm_.size(), 0);
   stats_.warm_started = 0;
   assemble_bonds(poses, inv);
@@ -308,13 +319,30 @@ void World::assemble(const std::vector<Pose>& poses, const std::vector<InverseMa
   // inclined side face's normal and wedge a broken grain's fragments against sliding along the
   // crack. Richer manifolds are assembled first (stable order, so the result is deterministic).
   const std::vector<int>& fragment = fragments();
-  std::unordered_map<uint64_t, std::vector<int>> fragment_pair_rows;
-  std::vector<int> order(manifolds_.size());
+  std::vector<int>& order = manifold_order_;
+  order.resize(manifolds_.size());
   std::iota(order.begin(), order.end(), 0);
-  if (!bonds_.empty())
+  if (!bonds_.empty()) {
     std::stable_sort(order.begin(), order.end(),
                      [&](int x, int y) { return manifolds_[x].count > manifolds_[y].count; });
-  std::vector<int> record_richness;
+    // Each manifold's fragment pair as a dense index (sorted keys), its list emptied.
+    fragment_pair_keys_.resize(manifolds_.size());
+    for (size_t k = 0; k < manifolds_.size(); ++k) {
+      const int fa = fragment[manifold_pairs_[k].first], fb = fragment[manifold_pairs_[k].second];
+      fragment_pair_keys_[k] = {pair_key(std::min(fa, fb), std::max(fa, fb)), int(k)};
+    }
+    std::sort(fragment_pair_keys_.begin(), fragment_pair_keys_.end());
+    fragment_pair_of_.resize(manifolds_.size());
+    int lists = 0;
+    for (size_t k = 0; k < fragment_pair_keys_.size(); ++k) {
+      if (k > 0 && fragment_pair_keys_[k].first != fragment_pair_keys_[k - 1].first) ++lists;
+      fragment_pair_of_[fragment_pair_keys_[k].second] = lists;
+    }
+    if (int(fragment_pair_rows_.size()) < lists + 1) fragment_pair_rows_.resize(lists + 1);
+    for (int l = 0; l <= lists; ++l) fragment_pair_rows_[l].clear();
+  }
+  std::vector<int>& record_richness = record_richness_;
+  record_richness.clear();
   groups_.group_of.clear();
   groups_.offsets.assign(1, 0);
   groups_.rows.clear();
@@ -325,8 +353,7 @@ void World::assemble(const std::vector<Pose>& poses, const std::vector<InverseMa
     std::vector<int>* shared = nullptr;
     double same_point = 0;
     if (!bonds_.empty()) {
-      const int fa = fragment[a], fb = fragment[b];
-      shared = &fragment_pair_rows[pair_key(std::min(fa, fb), std::max(fa, fb))];
+      shared = &fragment_pair_rows_[fragment_pair_of_[k]];
       same_point = 1e-9 * std::min(models_[a].shape.bounding_radius, models_[b].shape.bounding_radius);
     }
     Mat3 C;
@@ -340,6 +367,7 @@ void World::assemble(const std::vector<Pose>& poses, const std::vector<InverseMa
     auto last = first;
     while (last != warm_.end() && last->pair == key) ++last;
     const size_t rows_before = rows_.size();
+    const uint32_t run_begin = uint32_t(warm_next_.size());
     for (int p = 0; p < m.count; ++p) {
       const ManifoldPoint& mp = m.points[p];
       if (shared) {
@@ -353,8 +381,12 @@ void World::assemble(const std::vector<Pose>& poses, const std::vector<InverseMa
         }
         if (duplicate) continue;
       }
-      ContactRow row;
-      if (!fill_row(row, a, b, C, mp.point, mp.gap, poses, inv)) continue;
+      // Built in place (a row is 560 bytes): dropped again if it carries no impulse.
+      ContactRow& row = rows_.emplace_back();
+      if (!fill_row(row, a, b, C, mp.point, mp.gap, poses, inv)) {
+        rows_.pop_back();
+        continue;
+      }
       row.mu = mu;
       row.local = make_local_problem(row.local.W, row.mu);
       if (shared) {
@@ -371,10 +403,10 @@ void World::assemble(const std::vector<Pose>& poses, const std::vector<InverseMa
         warm_used_[it - warm_.begin()] = 1;
         ++stats_.warm_started;
       }
-      rows_.push_back(row);
       records_.push_back(ContactRecord{a, b, mp.point, m.normal, t1, t2, mp.gap, Vec3::Zero(), ContactStatus::open});
       warm_next_.push_back(WarmEntry{key, mp.feature_id, Vec3::Zero(), mp.point, found});
     }
+    if (warm_next_.size() > run_begin) warm_runs_.push_back(WarmRun{key, run_begin, uint32_t(warm_next_.size())});
     // Face manifolds (3 or 4 points) form a group for NLGS (solve_nlgs: open loaded points).
     if (rows_.size() - rows_before >= 3) {
       for (size_t k = rows_before; k < rows_.size(); ++k) groups_.rows.push_back(int(k));
@@ -644,10 +676,18 @@ const StepStats& World::step() {
     reactions_[rec.body_a] -= P / h;
     warm_next_[k].impulse = P;
   }
-  std::sort(warm_next_.begin(), warm_next_.end(), [](const WarmEntry& x, const WarmEntry& y) {
-    return x.pair < y.pair || (x.pair == y.pair && x.feature < y.feature);
-  });
-  warm_.swap(warm_next_);
+  // The next step's table, sorted by (pair, feature). Each manifold's entries are one run of one
+  // pair (a pair has one manifold) with distinct feature ids, so sorting the runs by pair and each
+  // run (at most 4 entries) by feature gives the order of sorting the whole table by (pair,
+  // feature), for a fraction of its cost (docs/design.md, Cost of a step).
+  std::sort(warm_runs_.begin(), warm_runs_.end(), [](const WarmRun& x, const WarmRun& y) { return x.pair < y.pair; });
+  warm_.clear();
+  for (const WarmRun& run : warm_runs_) {
+    const size_t first = warm_.size();
+    warm_.insert(warm_.end(), warm_next_.begin() + run.begin, warm_next_.begin() + run.end);
+    for (size_t i = first + 1; i < warm_.size(); ++i)
+      for (size_t j = i; j > first && warm_[j].feature < warm_[j - 1].feature; --j) std::swap(warm_[j], warm_[j - 1]);
+  }
 
   // Position update: q_{i+1} = q_i + h [(1 - theta) v_i + theta v_{i+1}] (rigid clusters: as one body).
   if (settings_.rigid_fragments) states_before_ = states_;

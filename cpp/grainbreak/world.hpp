@@ -170,6 +170,13 @@ class World {
   std::vector<InverseMass> inverse_masses_;  // of the last step (at its q_m)
   std::vector<ContactRecord> records_;
   std::vector<Vec3> reactions_;
+  // Friction of each pair of materials (#materials by #materials), rebuilt with the materials check.
+  std::vector<double> friction_table_;
+  // Scenes with bonds (assemble): the records of each fragment pair met so far in the step, as
+  // lists reused from step to step (manifold k's list: fragment_pair_rows_[fragment_pair_of_[k]]).
+  std::vector<std::pair<uint64_t, int>> fragment_pair_keys_;
+  std::vector<int> fragment_pair_of_, record_richness_, manifold_order_;
+  std::vector<std::vector<int>> fragment_pair_rows_;
 
   // Warm start: world impulses of the last step's points, sorted by (a, b, feature id), with
   // their positions (points whose features changed take the nearest one's impulse).
@@ -181,6 +188,12 @@ class World {
     bool matched;  // (while assembling) found its predecessor by feature id
   };
   std::vector<WarmEntry> warm_, warm_next_;
+  // Each manifold's entries of warm_next_ (one pair, unique feature ids): [begin, end) and its pair.
+  struct WarmRun {
+    uint64_t pair;
+    uint32_t begin, end;
+  };
+  std::vector<WarmRun> warm_runs_;
   std::vector<char> warm_used_;  // per entry of warm_: taken by a point of this step
 
   double warm_start_scale_ = 1.0;
