@@ -569,6 +569,29 @@ bool lexicographically_less(const Vec3& a, const Vec3& b) {
 
 }  // namespace
 
+bool separated_by_face_plane(const PosedShape& a, const PosedShape& b, double alert) {
+  const Vec3 d = b.position - a.position;
+  const double threshold = alert + 1e-12 * (d.norm() + a.shape->bounding_radius + b.shape->bounding_radius);
+  const int nva = int(a.shape->vertices.size()), nvb = int(b.shape->vertices.size());
+  // Faces of A against B's vertices (relative to A's centre), then faces of B against A's; a
+  // face is given up at the first vertex within reach of its plane.
+  for (int f = 0; f < a.shape->num_faces(); ++f) {
+    const Vec3& n = a.rotated_normals[f];
+    const double reach = a.shape->face_planes[f] + threshold;
+    int v = 0;
+    while (v < nvb && n.dot(d + b.rotated_vertices[v]) > reach) ++v;
+    if (v == nvb) return true;
+  }
+  for (int f = 0; f < b.shape->num_faces(); ++f) {
+    const Vec3& n = b.rotated_normals[f];
+    const double reach = b.shape->face_planes[f] + threshold;
+    int v = 0;
+    while (v < nva && n.dot(a.rotated_vertices[v] - d) > reach) ++v;
+    if (v == nva) return true;
+  }
+  return false;
+}
+
 bool collide(const ConvexShape& a, const Pose& pose_a, const ConvexShape& b, const Pose& pose_b, double alert,
              Manifold& out) {
   out.count = 0;

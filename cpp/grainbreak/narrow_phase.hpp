@@ -38,4 +38,21 @@ struct Manifold {
 bool collide(const ConvexShape& a, const Pose& pose_a, const ConvexShape& b, const Pose& pose_b,
              double alert, Manifold& out);
 
+// A body at its pose, for the pre-test below: position, vertices rotated to the world (R v, #V)
+// and face normals rotated to the world (R n, #F).
+struct PosedShape {
+  const ConvexShape* shape;
+  Vec3 position;
+  const Vec3* rotated_vertices;
+  const Vec3* rotated_normals;
+};
+
+// True when a face plane of one body has every vertex of the other more than alert + margin
+// beyond it, evaluated in world axes. collide() tests every face plane of both bodies against
+// alert (in A's body frame) and returns false when one is farther, so for such a pair it would
+// return false: the pair can be skipped without changing any result. The margin, 1e-12 of the
+// distance between the bodies plus their radii, covers the round-off between the two evaluations
+// (a few 1e-16 of those lengths). Cheaper than collide's rejection: no frame change.
+bool separated_by_face_plane(const PosedShape& a, const PosedShape& b, double alert);
+
 }  // namespace grainbreak

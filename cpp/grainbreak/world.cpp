@@ -107,13 +107,16 @@ void World::check_pair_materials() {
     friction_table_[pair.first * nm + pair.second] = mu;
     friction_table_[pair.second * nm + pair.first] = mu;
   }
+  material_of_.resize(models_.size());
+  for (size_t i = 0; i < models_.size(); ++i) material_of_[i] = models_[i].material;
   materials_checked_ = true;
 }
 
 double World::pair_friction(int body_a, int body_b) const {
-  const int a = models_[body_a].material, b = models_[body_b].material;
   const size_t nm = material_names_.size();
-  if (materials_checked_ && friction_table_.size() == nm * nm) return friction_table_[a * nm + b];
+  if (materials_checked_ && friction_table_.size() == nm * nm && int(material_of_.size()) == num_bodies())
+    return friction_table_[material_of_[body_a] * nm + material_of_[body_b]];
+  const int a = models_[body_a].material, b = models_[body_b].material;
   const auto it = pair_friction_.find({std::min(a, b), std::max(a, b)});
   return it == pair_friction_.end() ? settings_.friction : it->second;
 }
@@ -222,8 +225,40 @@ void World::detect(const std::vector<Pose>& poses, double alert) {
   stats_.pairs_tested = int(pairs_.size());
   manifolds_.clear();
   manifold_pairs_.clear();
+  // The bodies' rotated vertices and normals, for a pre-test that skips the pairs collide() would
+  // reject on a face plane (in a compressed oedometer most pairs the boxes give: docs/design.md,
+  // Cost of a step).
+  vertex_start_.resize(n + 1);
+  face_start_.resize(n + 1);
+  vertex_start_[0] = face_start_[0] = 0;
+  for (int i = 0; i < n; ++i) {
+    vertex_start_[i + 1] = vertex_start_[i] + models_[i].shape.vertices.size();
+    face_start_[i + 1] = face_start_[i] + models_[i].shape.face_normals.size();
+  }
+  rotated_vertices_.resize(vertex_start_[n]);
+  rotated_normals_.resize(face_start_[n]);
+  spheres_.resize(n);
+  for (int i = 0; i < n; ++i) {
+    const ConvexShape& shape = models_[i].shape;
+    spheres_[i] << poses[i].x, shape.bounding_radius;
+    Vec3* rv = rotated_vertices_.data() + vertex_start_[i];
+    Vec3* rn = rotated_normals_.data() + face_start_[i];
+    for (size_t v = 0; v < shape.vertices.size(); ++v) rv[v] = poses[i].R * shape.vertices[v];
+    for (size_t f = 0; f < shape.face_normals.size(); ++f) rn[f] = poses[i].R * shape.face_normals[f];
+  }
+  const auto posed = [&](int i) {
+    return PosedShape{&models_[i].shape, poses[i].x, rotated_vertices_.data() + vertex_start_[i],
+                      rotated_normals_.data() + face_start_[i]};
+  };
   Manifold m;
   for (const auto& [a, b] : pairs_) {
+    // Bounding spheres farther apart than alert (with the pre-test's margin): collide() rejects
+    // them first, after its change of frame; this test reads only a compact array.
+    const Vec3 d = spheres_[b].head<3>() - spheres_[a].head<3>();
+    const double reach = spheres_[a][3] + spheres_[b][3];
+    const double sphere_gap = alert + reach + 1e-12 * (d.norm() + reach);
+    if (d.squaredNorm() > sphere_gap * sphere_gap) continue;
+    if (separated_by_face_plane(posed(a), posed(b), alert)) continue;
     if (collide(models_[a].shape, poses[a], models_[b].shape, poses[b], alert, m) && m.count > 0) {
       manifolds_.push_back(m);
       manifold_pairs_.emplace_back(a, b);

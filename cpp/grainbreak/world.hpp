@@ -159,6 +159,12 @@ class World {
   // Per-step work arrays, kept to avoid reallocations.
   BroadPhase broad_phase_;
   std::vector<Aabb> boxes_;
+  // Each body's vertices and face normals rotated to the world at q_m (separated_by_face_plane),
+  // body i's from rotated_vertices_[vertex_start_[i]] and rotated_normals_[face_start_[i]].
+  std::vector<Vec3> rotated_vertices_, rotated_normals_;
+  std::vector<size_t> vertex_start_, face_start_;
+  std::vector<Eigen::Vector4d> spheres_;  // per body: position at q_m and bounding radius (compact)
+  std::vector<int> material_of_;          // per body: its material (compact, for pair_friction)
   std::vector<std::pair<int, int>> pairs_;
   std::vector<Manifold> manifolds_;
   std::vector<std::pair<int, int>> manifold_pairs_;
