@@ -447,6 +447,35 @@ def test_fuzz_against_cgal():
     assert min(counts["beyond_alert"], counts["separated"], counts["overlapping"]) >= 30, counts
 
 
+def test_face_plane_pretest_rejects_only_pairs_that_collide_rejects():
+    """The World skips a pair before collide when separated_by_face_plane says so (docs/design.md,
+    Cost of a step): it must never say so for a pair that collide gives a contact, and it must say
+    so for pairs clearly beyond alert across a face plane."""
+    rng = np.random.default_rng(20261215)
+    alert = 0.05
+    rejected = kept_contacts = 0
+    for trial in range(200):
+        generate = random_pair_approaching if trial % 2 else random_pair_along_closest_direction
+        va, xa, qa, vb, xb, qb = generate(rng)
+        xa, xb = np.asarray(xa, float), np.asarray(xb, float)
+        # As generated (about touching), and B moved away by 1.5 alert along the line of centres.
+        away = xb + 1.5 * alert * (xb - xa) / np.linalg.norm(xb - xa)
+        for position in (xb, away):
+            m = collide(va, xa, qa, vb, position, qb, alert)
+            skipped = _core.separated_by_face_plane(va, xa, np.asarray(qa, float), vb, position,
+                                                    np.asarray(qb, float), alert)
+            assert not (skipped and m is not None), f"trial {trial}: the pre-test would drop a contact"
+            rejected += skipped
+            kept_contacts += m is not None
+    assert rejected >= 20 and kept_contacts >= 20, (rejected, kept_contacts)
+    # Unit boxes stacked with a gap across their faces: beyond alert by more than the round-off
+    # margin (1e-12 of about 2.8 m here) rejected, at alert or within the margin kept.
+    b = box()
+    for gap, expected in [(alert * (1 + 1e-6), True), (alert, False), (alert * (1 + 1e-14), False), (0.0, False)]:
+        got = _core.separated_by_face_plane(b, np.zeros(3), IDENTITY, b, np.array([0, 0, 1 + gap]), IDENTITY, alert)
+        assert got == expected, gap
+
+
 def test_flush_faces_tilted_by_round_off_keep_their_face_manifold():
     """Two stacked blocks whose faces are flush to round-off (tilts of 1e-10 rad, overlaps of
     1e-11 m, as in LMGC90's aqueduct): the manifold is the 4-corner face contact every time, not a

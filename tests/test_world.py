@@ -190,6 +190,38 @@ def test_determinism_state_hash():
     assert first[1] > 0  # the bodies have landed: the hash covers contact resolution
 
 
+def test_determinism_state_hash_bonded_pile():
+    """Two runs of a pile of bonded grains under a plate end in the same state (World.state()
+    hash), bond breaks included: the bonded assembly (fragment pairs), the warm-start table and the
+    detection pre-tests (docs/design.md, Cost of a step) depend on nothing but the scene."""
+    from grainbreak.meshing import TetMesh
+    from grainbreak.oedometer import state_hash
+
+    def cube(origin, size):
+        tets = scenes.cube_tetrahedra(origin, size)
+        points, index = np.unique(tets.reshape(-1, 3), axis=0, return_inverse=True)
+        cells = index.reshape(-1, 4)
+        for c in cells:
+            if np.linalg.det(points[c[1:]] - points[c[0]]) < 0:
+                c[[0, 1]] = c[[1, 0]]
+        return TetMesh(points, cells)
+
+    meshes = [cube((x, y, 0.021 * k + 0.004 * (x + y > 0)), 0.02) for k in range(2) for x in (-0.021, 0.001)
+              for y in (-0.021, 0.001)]
+
+    def run():
+        w, _ = scenes.grain_pile(meshes, box=(0.05, 0.05), cohesion=1e3, dt=1e-3)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", grainbreak.ConvergenceWarning)
+            w.step(300)
+        return state_hash(w), w.solver_stats["contacts"], int(w.bonds()["intact"].sum()), len(w.bonds()["intact"])
+
+    first, second = run(), run()
+    assert first == second
+    _, contacts, intact, points = first
+    assert contacts > 0 and 0 < intact < points, first  # landed, and some bonds broke
+
+
 class TestBadInput:
     def test_world_settings(self):
         for kwargs, word in [({"dt": 0}, "dt"), ({"dt": -1}, "dt"), ({"dt": float("nan")}, "dt"),

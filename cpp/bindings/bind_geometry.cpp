@@ -144,6 +144,29 @@ void bind_geometry(py::module_& m) {
       "negative = penetration), feature_ids (k,: uint64), area (overlap area of a face-face "
       "contact, else 0).");
   m.def(
+      "separated_by_face_plane",
+      [](const Eigen::Ref<const RowMatrixX3d>& vertices_a, const RowVector3d& position_a, const RowVector4d& orientation_a,
+         const Eigen::Ref<const RowMatrixX3d>& vertices_b, const RowVector3d& position_b, const RowVector4d& orientation_b,
+         double alert) {
+        if (!std::isfinite(alert)) throw InputError("separated_by_face_plane: alert distance is not finite");
+        const ConvexShape a = shape_of_points(vertices_a, "body A"), b = shape_of_points(vertices_b, "body B");
+        const Pose pa = to_pose(position_a, orientation_a, "body A"), pb = to_pose(position_b, orientation_b, "body B");
+        const auto rotated = [](const std::vector<Vec3>& v, const Mat3& R) {
+          std::vector<Vec3> out;
+          for (const Vec3& x : v) out.push_back(R * x);
+          return out;
+        };
+        const std::vector<Vec3> va = rotated(a.vertices, pa.R), na = rotated(a.face_normals, pa.R);
+        const std::vector<Vec3> vb = rotated(b.vertices, pb.R), nb = rotated(b.face_normals, pb.R);
+        return separated_by_face_plane(PosedShape{&a, pa.x, va.data(), na.data()}, PosedShape{&b, pb.x, vb.data(), nb.data()},
+                                       alert);
+      },
+      py::arg("vertices_a"), py::arg("position_a"), py::arg("orientation_a"), py::arg("vertices_b"),
+      py::arg("position_b"), py::arg("orientation_b"), py::arg("alert"),
+      "The World's pre-test before collide (same arguments): True when a face plane of one hull has "
+      "every vertex of the other more than alert (plus a 1e-12 round-off margin) beyond it, in which "
+      "case collide returns None.");
+  m.def(
       "reference_distance",
       [](const Eigen::Ref<const RowMatrixX3d>& a, const Eigen::Ref<const RowMatrixX3d>& b) {
         const ReferenceDistance r = reference_distance(to_points(a), to_points(b));

@@ -194,6 +194,10 @@ def collide(vertices_a: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[
     """
     Contact manifold of two convex hulls of #V by 3 body-frame vertices placed at position (3,) with orientation (4,: w, x, y, z): None when farther apart than alert, else a dict with normal (3,: unit, from A to B), points (k,3: world, midway between the surfaces), gaps (k,: negative = penetration), feature_ids (k,: uint64), area (overlap area of a face-face contact, else 0).
     """
+def separated_by_face_plane(vertices_a: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 3]", "flags.c_contiguous"], position_a: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[1, 3]"], orientation_a: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[1, 4]"], vertices_b: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 3]", "flags.c_contiguous"], position_b: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[1, 3]"], orientation_b: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[1, 4]"], alert: typing.SupportsFloat | typing.SupportsIndex) -> bool:
+    """
+    The World's pre-test before collide (same arguments): True when a face plane of one hull has every vertex of the other more than alert (plus a 1e-12 round-off margin) beyond it, in which case collide returns None.
+    """
 def convex_hull(points: typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 3]", "flags.c_contiguous"], what: str = 'polyhedron') -> tuple[typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 3]"], typing.Annotated[numpy.typing.NDArray[numpy.int32], "[m, 3]"]]:
     """
     Convex hull of #P by 3 points: (#V by 3 vertices, #T by 3 triangles, CCW from outside), in a canonical order: vertices in the order of the points, each triangle from its smallest index, triangles sorted. ValueError naming `what` for degenerate input.
