@@ -515,6 +515,7 @@ bool best_edge_axis(const BodyView& A, const BodyView& B, double alert, EdgeAxis
     n1x[eb] = n1.x(), n1y[eb] = n1.y(), n1z[eb] = n1.z();
   }
   ScratchArray<int64_t, 64> crossing(neb);
+  ScratchArray<int, 64> crossed(neb);
   const double alert_key = alert * std::abs(alert);
   double best_key = 0, best_len2 = 1, best_h = 0;
   for (int ea = 0; ea < nea; ++ea) {
@@ -522,10 +523,17 @@ bool best_edge_axis(const BodyView& A, const BodyView& B, double alert, EdgeAxis
     const Vec3 ua = A.vertices[sa.edges[ea][1]] - pa;
     const Vec3 &na0 = A.normals[sa.edge_faces[ea][0]], &na1 = A.normals[sa.edge_faces[ea][1]];
     gauss_arcs_cross(soa.data(), neb, ua, na0, na1, crossing.data());
+    // The crossing edges of B, in increasing order, gathered without a branch (few edges cross:
+    // a branch per edge mispredicts; docs/design.md, Cost of a step).
+    int num_crossed = 0;
+    for (int eb = 0; eb < neb; ++eb) {
+      crossed[num_crossed] = eb;
+      num_crossed += int(crossing[eb]);
+    }
     const double ua2 = ua.squaredNorm();
     const Vec3 outward = na0 + na1;
-    for (int eb = 0; eb < neb; ++eb) {
-      if (!crossing[eb]) continue;
+    for (int c = 0; c < num_crossed; ++c) {
+      const int eb = crossed[c];
       // Separation s = h / |axis| along the axis oriented from A outward, compared through
       // the monotone key s|s| = h|h| / |axis|^2 cross-multiplied: no square root or division.
       const Vec3 ub(ux[eb], uy[eb], uz[eb]);
@@ -560,6 +568,29 @@ bool lexicographically_less(const Vec3& a, const Vec3& b) {
 }
 
 }  // namespace
+
+bool separated_by_face_plane(const PosedShape& a, const PosedShape& b, double alert) {
+  const Vec3 d = b.position - a.position;
+  const double threshold = alert + 1e-12 * (d.norm() + a.shape->bounding_radius + b.shape->bounding_radius);
+  const int nva = int(a.shape->vertices.size()), nvb = int(b.shape->vertices.size());
+  // Faces of A against B's vertices (relative to A's centre), then faces of B against A's; a
+  // face is given up at the first vertex within reach of its plane.
+  for (int f = 0; f < a.shape->num_faces(); ++f) {
+    const Vec3& n = a.rotated_normals[f];
+    const double reach = a.shape->face_planes[f] + threshold;
+    int v = 0;
+    while (v < nvb && n.dot(d + b.rotated_vertices[v]) > reach) ++v;
+    if (v == nvb) return true;
+  }
+  for (int f = 0; f < b.shape->num_faces(); ++f) {
+    const Vec3& n = b.rotated_normals[f];
+    const double reach = b.shape->face_planes[f] + threshold;
+    int v = 0;
+    while (v < nva && n.dot(a.rotated_vertices[v] - d) > reach) ++v;
+    if (v == nva) return true;
+  }
+  return false;
+}
 
 bool collide(const ConvexShape& a, const Pose& pose_a, const ConvexShape& b, const Pose& pose_b, double alert,
              Manifold& out) {
