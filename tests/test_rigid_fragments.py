@@ -204,6 +204,27 @@ def test_a_crushed_grain_splits_into_fragments_that_are_separate_clusters():
     assert world.solver_stats["global_rows"] == len(world.contacts()["body_a"]) > 0
 
 
+@pytest.mark.parametrize("broken, hinge", [((0,), False), ((0, 3), False), ((0, 1, 3), True)])
+def test_a_hinge_is_reported_and_solved_by_the_fallback(broken, hinge):
+    """The cube grain's 6 tetrahedra form a ring of 6 bonds of 3 points (body 0 is in bonds 0 and 1,
+    points 0-2 and 3-5; points 0 and 4, 2 and 5 coincide). One point broken, or points 0 and 3 (body
+    0 still held at 3 distinct non-collinear points): the min-norm distribution holds the spinning
+    grain, fast path. Points 0, 1 and 3: body 0 hangs on points 2 and 4 only, free to turn about the
+    line through them: the min-norm system leaves a residual, a hinge, and the fallback (NLGS on the
+    grain's rows) solves it. solver_stats reports which."""
+    world, bodies = free_grain(True, tolerance=1e-8)
+    st = world.state()
+    st["bond_intact"][list(broken)] = 0
+    world.restore(st)
+    world.step()
+    s = world.solver_stats
+    assert s["converged"] and s["global_converged"] and s["fallback_unconverged"] == 0
+    assert (s["clusters"], s["fast_path_clusters"], s["fallback_clusters"], s["fallback_hinges"]) == (
+        (1, 0, 1, 1) if hinge else (1, 1, 0, 0))
+    assert (s["fallback_sweeps"] > 0) == hinge
+    assert s["worst_fallback_members"] == 0 and s["worst_fallback_residual"] == 0.0
+
+
 @pytest.mark.filterwarnings("ignore::grainbreak.ConvergenceWarning")
 def test_checkpoint_round_trip_and_determinism():
     """Same scene twice: the same state hash; a World restored from a checkpoint part-way through

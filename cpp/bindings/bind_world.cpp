@@ -359,6 +359,14 @@ void bind_world(py::module_& m) {
                                d["fast_path_clusters"] = s.rigid.fast_path_clusters;
                                d["fallback_clusters"] = s.rigid.fallback_clusters;
                                d["fallback_sweeps"] = s.rigid.fallback_sweeps;
+                               d["global_converged"] = s.rigid.global_converged;
+                               d["global_residual"] = s.rigid.global_residual;
+                               d["fallback_hinges"] = s.rigid.fallback_hinges;
+                               d["fallback_unconverged"] = s.rigid.fallback_unconverged;
+                               d["worst_fallback_members"] = s.rigid.worst_fallback_members;
+                               d["worst_fallback_intact"] = s.rigid.worst_fallback_intact;
+                               d["worst_fallback_residual"] = s.rigid.worst_fallback_residual;
+                               d["worst_fallback_hinge"] = s.rigid.worst_fallback_hinge;
                                return d;
                              })
       .def_property_readonly("time", &World::time)

@@ -231,6 +231,8 @@ NlgsResult solve_rigid_fragments(std::vector<ContactRow>& rows, std::vector<Vec6
     result = settings.method == SolverMethod::hybrid ? solve_rows_hybrid(grows, vg, invg, settings)
                                                      : solve_nlgs(grows, vg, invg, settings, groups ? &global_groups : nullptr);
   if (result.worst_row >= 0) result.worst_row = global_rows[result.worst_row];
+  stats.global_converged = result.converged;
+  stats.global_residual = result.error * result.scale;
 
   // Back to the rows and bodies: global impulses, each member the cluster's rigid velocity, and
   // the external impulse (linear; angular about its own centre of mass) each member received.
@@ -304,16 +306,20 @@ NlgsResult solve_rigid_fragments(std::vector<ContactRow>& rows, std::vector<Vec6
       }
     }
     bool fast = intact > 0 && dim > 0;
+    // A hinge: the intact points cannot hold the cluster rigid (singular system or residual).
+    bool hinge = !fast;
     std::vector<Vec3> r_fast;
     if (fast) {
       const Eigen::LDLT<Eigen::MatrixXd> ldlt(G);
       const Eigen::VectorXd y = ldlt.solve(fr);
       fast = ldlt.info() == Eigen::Success && y.allFinite();
+      hinge = !fast;
+      bool all_admissible = true;
       // The distribution, its admissibility and its residual B r - f on every free member.
       std::vector<Vec6> residual(nm);
       for (int k = 0; k < nm; ++k) residual[k] = -f[k];
       double r_max = 0;
-      for (int j = internal_offsets[c]; fast && j < internal_offsets[c + 1]; ++j) {
+      for (int j = internal_offsets[c]; !hinge && j < internal_offsets[c + 1]; ++j) {
         const ContactRow& row = rows[internal[j]];
         Vec3 r = Vec3::Zero();
         if (row.shift > 0) {
@@ -325,17 +331,18 @@ NlgsResult solve_rigid_fragments(std::vector<ContactRow>& rows, std::vector<Vec6
           residual[la] += Ja * r;
           residual[lb] += Jb * r;
           r_max = std::max(r_max, r.lpNorm<Eigen::Infinity>());
-          fast = fast && admissible(row, r);
+          all_admissible = all_admissible && admissible(row, r);
         }
         r_fast.push_back(r);
       }
       // A cluster whose intact points cannot hold it rigid (a hinge: a bond down to one or two
       // points) leaves a residual: not a solution.
       const double scale = std::max({r_max, f_lin, f_ang / body[c].radius, momentum});
-      for (int k = 0; fast && k < nm; ++k)
-        fast = models[members[m0 + k]].fixed ||
-               (residual[k].head<3>().lpNorm<Eigen::Infinity>() <= 1e-9 * scale &&
-                residual[k].tail<3>().lpNorm<Eigen::Infinity>() <= 1e-9 * scale * body[c].radius);
+      for (int k = 0; !hinge && k < nm; ++k)
+        hinge = !(models[members[m0 + k]].fixed ||
+                  (residual[k].head<3>().lpNorm<Eigen::Infinity>() <= 1e-9 * scale &&
+                   residual[k].tail<3>().lpNorm<Eigen::Infinity>() <= 1e-9 * scale * body[c].radius));
+      fast = !hinge && all_admissible;
     }
     if (fast) {
       // Every intact point sticks: the cluster holds; its other internal rows carry nothing.
@@ -357,6 +364,7 @@ NlgsResult solve_rigid_fragments(std::vector<ContactRow>& rows, std::vector<Vec6
       // subgrains spun up to 1e3 rad/s within 30 steps and the explicit gyroscopic term then
       // diverged (NaN at step 442-651).
       ++stats.fallback_clusters;
+      stats.fallback_hinges += hinge;
       {
         std::vector<int> local_body(members.begin() + m0, members.begin() + m0 + nm);
         std::vector<int> solved(internal.begin() + internal_offsets[c], internal.begin() + internal_offsets[c + 1]);
@@ -406,6 +414,16 @@ NlgsResult solve_rigid_fragments(std::vector<ContactRow>& rows, std::vector<Vec6
         local_settings.method = SolverMethod::nlgs;
         const NlgsResult sub = solve_nlgs(local_rows, v, local_inv, local_settings);
         stats.fallback_sweeps += sub.iterations;
+        if (!sub.converged) {
+          ++stats.fallback_unconverged;
+          const double residual = sub.error * sub.scale;
+          if (!(residual <= stats.worst_fallback_residual)) {
+            stats.worst_fallback_residual = residual;
+            stats.worst_fallback_members = nm;
+            stats.worst_fallback_intact = intact;
+            stats.worst_fallback_hinge = hinge;
+          }
+        }
         result.converged = result.converged && sub.converged;
         if (!(sub.error <= result.error)) result.error = sub.error;
         for (size_t j = 0; j < solved.size(); ++j) {

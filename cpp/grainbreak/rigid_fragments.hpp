@@ -17,6 +17,17 @@ struct RigidFragmentStats {
   int fast_path_clusters = 0;  // clusters whose min-norm bond impulses were admissible (all stick)
   int fallback_clusters = 0;   // clusters whose internal rows and contacts NLGS solved instead
   int fallback_sweeps = 0;     // NLGS sweeps of those fallbacks, summed
+  // Diagnostics (which part of a step did not converge; residuals are Siconos' error x its scale,
+  // sqrt(sum |e|^2) over the solve's points, m/s).
+  bool global_converged = true;     // the global problem (rigid clusters and other bodies)
+  double global_residual = 0;       // m/s
+  int fallback_hinges = 0;          // fallbacks whose intact points could not hold the cluster rigid
+                                    // (min-norm system singular or its residual B r - f above 1e-9)
+  int fallback_unconverged = 0;     // fallbacks that stopped at the sweep limit
+  int worst_fallback_members = 0;   // the unconverged fallback of largest residual: its members,
+  int worst_fallback_intact = 0;    // its intact bond points,
+  double worst_fallback_residual = 0;  // its residual, m/s,
+  bool worst_fallback_hinge = false;   // and whether it was a hinge
 };
 
 // Clusters: fragments (labels as World::fragments) of at least 2 bodies with no fixed body, no
