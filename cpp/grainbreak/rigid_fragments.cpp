@@ -306,7 +306,8 @@ NlgsResult solve_rigid_fragments(std::vector<ContactRow>& rows, std::vector<Vec6
       }
     }
     bool fast = intact > 0 && dim > 0;
-    // A hinge: the intact points cannot hold the cluster rigid (singular system or residual).
+    // A hinge (diagnostics only): the intact points cannot hold the cluster rigid (singular system
+    // or a residual B r - f).
     bool hinge = !fast;
     std::vector<Vec3> r_fast;
     if (fast) {
@@ -314,11 +315,11 @@ NlgsResult solve_rigid_fragments(std::vector<ContactRow>& rows, std::vector<Vec6
       const Eigen::VectorXd y = ldlt.solve(fr);
       fast = ldlt.info() == Eigen::Success && y.allFinite();
       hinge = !fast;
-      bool all_admissible = true;
       // The distribution, its admissibility and its residual B r - f on every free member.
       std::vector<Vec6> residual(nm);
       for (int k = 0; k < nm; ++k) residual[k] = -f[k];
       double r_max = 0;
+      bool admissible_all = true;
       for (int j = internal_offsets[c]; !hinge && j < internal_offsets[c + 1]; ++j) {
         const ContactRow& row = rows[internal[j]];
         Vec3 r = Vec3::Zero();
@@ -330,11 +331,14 @@ NlgsResult solve_rigid_fragments(std::vector<ContactRow>& rows, std::vector<Vec6
           r *= row.shift;
           residual[la] += Ja * r;
           residual[lb] += Jb * r;
-          r_max = std::max(r_max, r.lpNorm<Eigen::Infinity>());
-          all_admissible = all_admissible && admissible(row, r);
+          // (r_max over the points up to the first inadmissible one: the acceptance's scale as
+          // before the diagnostics, so that steps stay bit-identical.)
+          if (admissible_all) r_max = std::max(r_max, r.lpNorm<Eigen::Infinity>());
+          admissible_all = admissible_all && admissible(row, r);
         }
         r_fast.push_back(r);
       }
+      fast = fast && admissible_all;
       // A cluster whose intact points cannot hold it rigid (a hinge: a bond down to one or two
       // points) leaves a residual: not a solution.
       const double scale = std::max({r_max, f_lin, f_ang / body[c].radius, momentum});
@@ -342,7 +346,7 @@ NlgsResult solve_rigid_fragments(std::vector<ContactRow>& rows, std::vector<Vec6
         hinge = !(models[members[m0 + k]].fixed ||
                   (residual[k].head<3>().lpNorm<Eigen::Infinity>() <= 1e-9 * scale &&
                    residual[k].tail<3>().lpNorm<Eigen::Infinity>() <= 1e-9 * scale * body[c].radius));
-      fast = !hinge && all_admissible;
+      fast = fast && !hinge;
     }
     if (fast) {
       // Every intact point sticks: the cluster holds; its other internal rows carry nothing.
