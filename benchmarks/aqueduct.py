@@ -93,7 +93,7 @@ def run(path, steps, tolerance=None, exact=False, criterion=None, max_iterations
     blocks = np.nonzero(~info["fixed"])[0]
     x0 = world.positions[blocks].copy()
     checkpoints = sorted({max(1, steps // 6), max(1, steps // 2), max(1, 2 * steps // 3), steps})
-    per_step, cpu, detect, solve, contacts, sweeps, errors = [], [], [], [], [], [], []
+    per_step, cpu, detect, solve, contacts, sweeps, errors, factorized = [], [], [], [], [], [], [], []
     unconverged, polished, at = 0, 0, {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", grainbreak.ConvergenceWarning)
@@ -108,6 +108,7 @@ def run(path, steps, tolerance=None, exact=False, criterion=None, max_iterations
             contacts.append(s["contacts"])
             sweeps.append(s["iterations"])
             errors.append(s["error"])
+            factorized.append(s["factorizations"])
             unconverged += not s["converged"]
             polished += s["polishes"] > 0
             if k in checkpoints:
@@ -121,6 +122,7 @@ def run(path, steps, tolerance=None, exact=False, criterion=None, max_iterations
         "solve_ms": 1e3 * np.mean(solve), "contacts": float(np.mean(contacts)), "sweeps": float(np.mean(sweeps)),
         "ns_per_update": 1e9 * np.sum(solve) / updates, "max_error": float(np.max(errors)),
         "unconverged": unconverged, "polished_steps": polished,
+        "factorizations": float(np.mean(factorized)),
         "moved_m": at[steps][0], "moved_growth_m": at[steps][0] - at[third][0],
         "penetration_m": at[steps][1], "penetration_growth_m": at[steps][1] - at[third][1],
     }
@@ -174,7 +176,8 @@ def main(argv=None):
     if args.exact:
         print(f"exact penetration at the end (separating axes, numpy): {med['exact_penetration_m']:.3e} m")
     print(f"unconverged steps {med['unconverged']:.0f}, max step error {med['max_error']:.2e}, "
-          f"steps that kept a stick polish {med['polished_steps']:.0f}")
+          f"steps that kept a stick polish {med['polished_steps']:.0f}, "
+          f"polish factorisations per step {med['factorizations']:.2f}")
     print(LMGC90_STILL)
     still = (med["moved_m"] <= 1e-8 and med["moved_growth_m"] <= 1e-9 and med["penetration_m"] <= 3.1e-6
              and med["penetration_growth_m"] <= 1e-8 and med["unconverged"] == 0)

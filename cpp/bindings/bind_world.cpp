@@ -343,6 +343,7 @@ void bind_world(py::module_& m) {
                                d["velocity_scale"] = s.velocity_scale;
                                d["warm_started"] = s.warm_started;
                                d["polishes"] = s.polishes;
+                               d["factorizations"] = s.factorizations;
                                d["worst_contact"] = s.worst_contact;
                                d["contacts"] = s.contacts;
                                d["bond_points"] = s.bond_points;

@@ -213,6 +213,9 @@ bool unload_open_point(std::vector<ContactRow>& rows, int k, const Vec3& uk, con
 
 }  // namespace
 
+// Below this x tolerance a converged step's error is round-off: no rest polish is tried there.
+constexpr double rest_floor = 1e-6;
+
 // How many rows ahead the sweep prefetches (a row is ~9 cache lines).
 constexpr std::size_t prefetch_ahead = 2;
 
@@ -280,16 +283,28 @@ NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const
     evaluate();
     if (!std::isfinite(result.error)) break;
     // Stick polish: kept only where it lowers the error; else the impulses and velocities go back.
-    if (polish && settings.polish && result.error > settings.tolerance && result.iterations >= next_polish) {
+    // A converged step may still keep velocities up to tolerance x V (NLGS's residual): with the
+    // polish on, rest alone is tried there too (cheap where the last step's rest still holds), so
+    // that a static structure keeps no residual motion (the tower drifted 3.4e-6 of a size in
+    // 10^4 steps by such steps, docs/design.md).
+    const bool above = result.error > settings.tolerance;
+    const bool settle = !above && result.error > rest_floor * settings.tolerance;
+    if (polish && settings.polish && (above || settle) && result.iterations >= next_polish) {
       next_polish = 2 * result.iterations;
       const NlgsResult before = result;
+      int factorized = 0;
       saved_r.resize(rows.size());
       saved_status.resize(rows.size());
       for (std::size_t k = 0; k < rows.size(); ++k) saved_r[k] = rows[k].r, saved_status[k] = rows[k].status;
       saved_v = v;
-      // The change from NLGS's iterate first (its cones kept), then the whole impulses.
-      for (const bool whole : {false, true}) {
-        const PolishResult pr = polish->polish(rows, v, inv, settings.tolerance * settings.velocity_scale, whole);
+      // Rest with cone-feasible least-norm impulses first, then the change from NLGS's iterate (its
+      // cones kept), then the whole impulses by active-set rounds.
+      for (const int variant : {0, 1, 2}) {
+        if (variant > 0 && !above) break;
+        const double open_speed = settings.tolerance * settings.velocity_scale;
+        const PolishResult pr = variant == 0 ? polish->rest(rows, v, inv, open_speed)
+                                             : polish->polish(rows, v, inv, open_speed, variant == 2);
+        factorized += pr.factorizations;
         if (pr.applied) evaluate();
         if (pr.applied && result.error < before.error) {
           ++result.polishes;
@@ -299,6 +314,7 @@ NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const
         for (std::size_t k = 0; k < rows.size(); ++k) rows[k].r = saved_r[k], rows[k].status = saved_status[k];
         v = saved_v;
       }
+      result.factorizations = before.factorizations + factorized;
     }
     int ahead = 1;
     if (result.error < last_error && last_check > 0) {

@@ -114,6 +114,7 @@ struct NlgsResult {
   double scale = 0;
   int worst_row = -1;  // velocity criterion: the row with the largest error at exit
   int polishes = 0;    // stick polishes kept (those that lowered the error)
+  int factorizations = 0;  // numeric factorisations the polishes tried did (kept or not)
   bool converged = true;
 };
 

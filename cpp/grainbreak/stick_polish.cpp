@@ -1,6 +1,7 @@
 // Stick polish: the stick set's exact solve in body space (stick_polish.hpp, docs/design.md).
 #include "grainbreak/stick_polish.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <unordered_map>
 
@@ -25,23 +26,29 @@ Jac side_jacobian(const ContactRow& row, bool b_side) {
   return b_side ? J : Jac(-J);
 }
 
+// A loaded point set open: its impulse taken off the bodies.
+void release(ContactRow& row, const std::vector<InverseMass>& inv, std::vector<Vec6>& v, PolishResult& result) {
+  apply_impulse(row, -row.r, inv, v);
+  row.r.setZero();
+  row.status = ContactStatus::open;
+  ++result.released;
+}
+
 }  // namespace
 
-PolishResult StickPolish::polish(std::vector<ContactRow>& rows, std::vector<Vec6>& v,
-                                 const std::vector<InverseMass>& inv, double open_speed, bool whole) {
-  whole_ = whole;
-  PolishResult result;
+bool StickPolish::prepare(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const std::vector<InverseMass>& inv,
+                          double open_speed, std::vector<int>& stick, PolishResult& result) {
   // The points of a closed gap (u_n at rest = max(0, gap) / h <= open_speed), loaded or not, are
   // candidates; the loaded ones of an open gap (at rest their law wants r = 0) are released below.
   std::vector<int> candidates, open;
   for (std::size_t k = 0; k < rows.size(); ++k) {
     const ContactRow& row = rows[k];
-    if (row.shift != 0 || row.compliance_n != 0 || row.compliance_t != 0) return result;
+    if (row.shift != 0 || row.compliance_n != 0 || row.compliance_t != 0) return false;
     const bool closed = !(row.bias[0] > open_speed);
     if (!closed && !(row.r[0] > 0)) continue;
     for (const auto& [body, moves, responds] : {std::tuple{row.a, row.a_moves, row.a_responds},
                                                std::tuple{row.b, row.b_moves, row.b_responds}})
-      if (moves && !(responds && fully_free(inv[body]))) return result;
+      if (moves && !(responds && fully_free(inv[body]))) return false;
     (closed ? candidates : open).push_back(int(k));
   }
   // Only bodies the candidates lock on their own (their 6 x 6 block of J^T J regular) come to
@@ -50,7 +57,6 @@ PolishResult StickPolish::polish(std::vector<ContactRow>& rows, std::vector<Vec6
   const auto touches_unlocked = [&](const ContactRow& row) {
     return (row.a_responds && !locked_[row.a]) || (row.b_responds && !locked_[row.b]);
   };
-  std::vector<int> stick;
   for (int pass = 0; pass < 8; ++pass) {
     std::vector<Mat6> block(v.size(), Mat6::Zero());
     stick.clear();
@@ -71,15 +77,18 @@ PolishResult StickPolish::polish(std::vector<ContactRow>& rows, std::vector<Vec6
     }
     if (!changed) break;
   }
-  const auto release = [&](int k) {
-    ContactRow& row = rows[k];
-    apply_impulse(row, -row.r, inv, v);
-    row.r.setZero();
-    row.status = ContactStatus::open;
-    ++result.released;
-  };
   for (const int k : open)
-    if (!touches_unlocked(rows[k])) release(k);
+    if (!touches_unlocked(rows[k])) release(rows[k], inv, v, result);
+  return true;
+}
+
+PolishResult StickPolish::polish(std::vector<ContactRow>& rows, std::vector<Vec6>& v,
+                                 const std::vector<InverseMass>& inv, double open_speed, bool whole) {
+  whole_ = whole;
+  PolishResult result;
+  std::vector<int> stick;
+  if (!prepare(rows, v, inv, open_speed, stick, result)) return result;
+  const auto release = [&](int k) { grainbreak::release(rows[k], inv, v, result); };
   std::vector<int> kept;
   // Points on their cone (|r_t| = mu r_n) keep their impulse on it: dr along the cone's line
   // through r, (1, mu t^) (a 1-dimensional set, `direction_`); the others take any dr.
@@ -96,7 +105,7 @@ PolishResult StickPolish::polish(std::vector<ContactRow>& rows, std::vector<Vec6
   // outside its cone keeps to the cone from there, and the set is solved again.
   std::vector<Vec3> dr;
   for (int round = 0; round < max_rounds; ++round) {
-    if (stick.empty() || !solve(rows, stick, v, inv, dr)) return result;
+    if (stick.empty() || !solve(rows, stick, v, inv, dr, result)) return result;
     kept.clear();
     bool changed = false;
     std::vector<Vec3> directions;
@@ -155,7 +164,8 @@ Eigen::Matrix<double, 3, 6> StickPolish::projected_jacobian(const ContactRow& ro
 }
 
 bool StickPolish::solve(const std::vector<ContactRow>& rows, const std::vector<int>& stick,
-                        const std::vector<Vec6>& v, const std::vector<InverseMass>& inv, std::vector<Vec3>& dr) {
+                        const std::vector<Vec6>& v, const std::vector<InverseMass>& inv, std::vector<Vec3>& dr,
+                        PolishResult& result) {
   const int n = int(v.size());
   index_.assign(n, -1);
   int m = 0;
@@ -210,17 +220,9 @@ bool StickPolish::solve(const std::vector<ContactRow>& rows, const std::vector<i
   }
   Sparse H(6 * m, 6 * m);
   H.setFromTriplets(triplets_.begin(), triplets_.end());
-  // The ordering and symbolic factorisation are kept while the stick set's body pairs are the same.
-  pattern.push_back(m);
-  if (!solver_ || pattern != pattern_) {
-    solver_ = std::make_unique<Solver>();
-    solver_->analyzePattern(H);
-    pattern_ = pattern;
-  }
-  solver_->factorize(H);
-  if (solver_->info() != Eigen::Success) return false;
   // A pivot near zero: a direction the stick points do not lock (the bodies need not be at rest).
-  if (!(solver_->vectorD().minCoeff() > 1e-10)) return false;
+  pattern.push_back(m);
+  if (!factorize(H, pattern, 1e-10, result)) return false;
   // Right-hand side -M v of the polished bodies (momentum to remove), scaled.
   Eigen::VectorXd b(6 * m);
   for (int body = 0; body < n; ++body) {
@@ -248,6 +250,220 @@ bool StickPolish::solve(const std::vector<ContactRow>& rows, const std::vector<i
     if (row.b_responds) dr[i] += projected_jacobian(row, true, i) * y.segment<6>(6 * index_[row.b]);
   }
   return true;
+}
+
+bool StickPolish::factorize(const Sparse& H, const std::vector<int>& pattern, double min_pivot, PolishResult& result) {
+  if (!solver_ || pattern != pattern_) {
+    solver_ = std::make_unique<Solver>();
+    solver_->analyzePattern(H);
+    pattern_ = pattern;
+    factored_.clear();
+  }
+  const double* values = H.valuePtr();
+  const std::size_t nnz = std::size_t(H.nonZeros());
+  if (factored_.size() == nnz && std::equal(values, values + nnz, factored_.begin())) return true;
+  factored_.clear();
+  solver_->factorize(H);
+  ++result.factorizations;
+  if (solver_->info() != Eigen::Success || !(solver_->vectorD().minCoeff() > min_pivot)) return false;
+  factored_.assign(values, values + nnz);
+  return true;
+}
+
+namespace {
+
+// Projection r of w on the cone |r_t| <= mu r_n and its derivative D (the Newton matrix's block);
+// returns the point's status at r: open (w in the polar cone, r = 0), stick (inside) or slide.
+ContactStatus project_on_cone(const Vec3& w, double mu, Vec3& r, Mat3& D) {
+  const double s = std::hypot(w[1], w[2]);
+  if (w[0] >= 0 && s <= mu * w[0]) {
+    r = w;
+    D.setIdentity();
+    return ContactStatus::stick;
+  }
+  if (mu * s <= -w[0]) {
+    r.setZero();
+    D.setZero();
+    return ContactStatus::open;
+  }
+  // On the cone: r = alpha (1, mu t), alpha = (w_n + mu s) / (1 + mu^2), t = w_t / s (s > 0 here).
+  const double alpha = (w[0] + mu * s) / (1 + mu * mu);
+  const Eigen::Vector2d t(w[1] / s, w[2] / s);
+  r = Vec3(alpha, mu * alpha * t[0], mu * alpha * t[1]);
+  const Vec3 e(1, mu * t[0], mu * t[1]);
+  D = e * e.transpose() / (1 + mu * mu);
+  D.bottomRightCorner<2, 2>() += (mu * alpha / s) * (Eigen::Matrix2d::Identity() - t * t.transpose());
+  return ContactStatus::slide;
+}
+
+}  // namespace
+
+PolishResult StickPolish::rest(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const std::vector<InverseMass>& inv,
+                               double open_speed) {
+  PolishResult result;
+  std::vector<int> stick;
+  if (!prepare(rows, v, inv, open_speed, stick, result) || stick.empty()) return result;
+  const int n = int(v.size());
+  // The polished bodies (index_) and each point's sides (-1: not polished).
+  index_.assign(n, -1);
+  std::vector<int> bodies;
+  for (const int k : stick) {
+    const ContactRow& row = rows[k];
+    if (row.a_responds && index_[row.a] < 0) index_[row.a] = int(bodies.size()), bodies.push_back(row.a);
+    if (row.b_responds && index_[row.b] < 0) index_[row.b] = int(bodies.size()), bodies.push_back(row.b);
+  }
+  const int m = int(bodies.size());
+  if (m == 0) return result;
+  const std::size_t np = stick.size();
+  std::vector<Jac> Ja(np), Jb(np);
+  std::vector<int> ia(np), ib(np), block(np, -1), pattern;
+  std::unordered_map<uint64_t, int> block_of;
+  Eigen::VectorXd diag = Eigen::VectorXd::Zero(6 * m);
+  for (std::size_t i = 0; i < np; ++i) {
+    const ContactRow& row = rows[stick[i]];
+    ia[i] = row.a_responds ? index_[row.a] : -1;
+    ib[i] = row.b_responds ? index_[row.b] : -1;
+    Ja[i] = side_jacobian(row, false);
+    Jb[i] = side_jacobian(row, true);
+    if (ia[i] >= 0) diag.segment<6>(6 * ia[i]) += Ja[i].colwise().squaredNorm().transpose();
+    if (ib[i] >= 0) diag.segment<6>(6 * ib[i]) += Jb[i].colwise().squaredNorm().transpose();
+    if (ia[i] >= 0 && ib[i] >= 0) {
+      const int hi = std::max(ia[i], ib[i]), lo = std::min(ia[i], ib[i]);
+      const auto [it, inserted] = block_of.try_emplace((uint64_t(hi) << 32) | uint64_t(lo), int(pattern.size() / 2));
+      if (inserted) pattern.push_back(hi), pattern.push_back(lo);
+      block[i] = it->second;
+    }
+  }
+  pattern.push_back(m);
+  pattern.push_back(-1);  // marks rest's matrix (never equal to a polish pattern)
+  // Jacobi scaling of J_S^T J_S (z = y / s), fixed over the iterations.
+  if (!(diag.minCoeff() > 0)) return result;
+  const Eigen::VectorXd s = diag.cwiseSqrt().cwiseInverse();
+  // b = -M v + J_S^T r_S per polished body: the momentum whose balance leaves it at rest.
+  Eigen::VectorXd b(6 * m);
+  std::vector<Mat3> inertia(m);
+  for (int i = 0; i < m; ++i) {
+    const int body = bodies[i];
+    inertia[i] = inv[body].angular.inverse();
+    b.segment<3>(6 * i) = -v[body].head<3>().cwiseQuotient(inv[body].linear);
+    b.segment<3>(6 * i + 3) = -(inertia[i] * v[body].tail<3>());
+  }
+  for (std::size_t i = 0; i < np; ++i) {
+    const Vec3& r = rows[stick[i]].r;
+    if (ia[i] >= 0) b.segment<6>(6 * ia[i]) += Ja[i].transpose() * r;
+    if (ib[i] >= 0) b.segment<6>(6 * ib[i]) += Jb[i].transpose() * r;
+  }
+  // y from the last step's rest where a body had one.
+  if (int(rest_y_.size()) != n) rest_y_.assign(n, Vec6::Zero());
+  Eigen::VectorXd y(6 * m), g(6 * m), trial(6 * m), g_trial(6 * m);
+  for (int i = 0; i < m; ++i) y.segment<6>(6 * i) = rest_y_[bodies[i]];
+  std::vector<Vec3> r(np), r_trial(np);
+  std::vector<Mat3> D(np), D_trial(np);
+  std::vector<ContactStatus> status(np), status_trial(np);
+  // The dual's value b.y - |r|^2 / 2 at y, with r = P_K(J y) per point and the gradient b - J^T r.
+  const auto evaluate = [&](const Eigen::VectorXd& at, std::vector<Vec3>& rr, std::vector<Mat3>& DD,
+                            std::vector<ContactStatus>& st, Eigen::VectorXd& grad) {
+    double value = b.dot(at);
+    grad = b;
+    for (std::size_t i = 0; i < np; ++i) {
+      Vec3 w = Vec3::Zero();
+      if (ia[i] >= 0) w += Ja[i] * at.segment<6>(6 * ia[i]);
+      if (ib[i] >= 0) w += Jb[i] * at.segment<6>(6 * ib[i]);
+      st[i] = project_on_cone(w, rows[stick[i]].mu, rr[i], DD[i]);
+      value -= 0.5 * rr[i].squaredNorm();
+      if (ia[i] >= 0) grad.segment<6>(6 * ia[i]) -= Ja[i].transpose() * rr[i];
+      if (ib[i] >= 0) grad.segment<6>(6 * ib[i]) -= Jb[i].transpose() * rr[i];
+    }
+    return value;
+  };
+  // At rest when every point's velocity under v = -M^-1 g (the bodies' velocities with r) is
+  // within rest_speed_factor x open_speed.
+  const double rest_speed = rest_speed_factor * open_speed;
+  const auto at_rest = [&](const Eigen::VectorXd& grad) {
+    std::vector<Vec6> u(m);
+    for (int i = 0; i < m; ++i) {
+      const InverseMass& mi = inv[bodies[i]];
+      u[i] << -mi.linear.cwiseProduct(grad.segment<3>(6 * i)), -(mi.angular * grad.segment<3>(6 * i + 3));
+    }
+    for (std::size_t i = 0; i < np; ++i) {
+      Vec3 w = Vec3::Zero();
+      if (ia[i] >= 0) w += Ja[i] * u[ia[i]];
+      if (ib[i] >= 0) w += Jb[i] * u[ib[i]];
+      if (!(w.norm() <= rest_speed)) return false;
+    }
+    return true;
+  };
+  double value = evaluate(y, r, D, status, g);
+  std::vector<Mat6> dblock(m), oblock(pattern.size() / 2 - 1);
+  for (int it = 0; it <= max_newton; ++it) {
+    if (at_rest(g)) {
+      result.converged = true;
+      break;
+    }
+    if (it == max_newton) break;
+    result.rounds = it + 1;
+    // Newton matrix J^T D J by 6 x 6 blocks (lower part), Jacobi-scaled and regularised.
+    for (Mat6& B : dblock) B.setZero();
+    for (Mat6& B : oblock) B.setZero();
+    for (std::size_t i = 0; i < np; ++i) {
+      if (status[i] == ContactStatus::open) continue;
+      const Jac DJa = D[i] * Ja[i], DJb = D[i] * Jb[i];
+      if (ia[i] >= 0) dblock[ia[i]] += Ja[i].transpose() * DJa;
+      if (ib[i] >= 0) dblock[ib[i]] += Jb[i].transpose() * DJb;
+      if (block[i] >= 0) oblock[block[i]] += ia[i] > ib[i] ? Mat6(Ja[i].transpose() * DJb) : Mat6(Jb[i].transpose() * DJa);
+    }
+    triplets_.clear();
+    for (int i = 0; i < m; ++i)
+      for (int c = 0; c < 6; ++c)
+        for (int rr = c; rr < 6; ++rr)
+          triplets_.emplace_back(6 * i + rr, 6 * i + c,
+                                 s[6 * i + rr] * dblock[i](rr, c) * s[6 * i + c] + (rr == c ? regularization : 0.0));
+    for (std::size_t q = 0; q < oblock.size(); ++q) {
+      const int hi = pattern[2 * q], lo = pattern[2 * q + 1];
+      for (int c = 0; c < 6; ++c)
+        for (int rr = 0; rr < 6; ++rr)
+          triplets_.emplace_back(6 * hi + rr, 6 * lo + c, s[6 * hi + rr] * oblock[q](rr, c) * s[6 * lo + c]);
+    }
+    Sparse H(6 * m, 6 * m);
+    H.setFromTriplets(triplets_.begin(), triplets_.end());
+    if (!factorize(H, pattern, 0.0, result)) return result;
+    const Eigen::VectorXd step = s.cwiseProduct(solver_->solve(s.cwiseProduct(g)));
+    // Armijo backtracking on the (concave) dual; near the solution its increase is below the
+    // round-off of its value (b.y and |r|^2 / 2 cancel), so a step that reduces the scaled
+    // gradient is accepted too.
+    const double slope = g.dot(step);
+    if (!(slope > 0)) break;
+    const double residual = s.cwiseProduct(g).norm();
+    double t = 1;
+    bool accepted = false;
+    for (int halving = 0; halving < 30 && !accepted; ++halving, t *= 0.5) {
+      trial = y + t * step;
+      const double next = evaluate(trial, r_trial, D_trial, status_trial, g_trial);
+      accepted = next >= value + 1e-4 * t * slope || s.cwiseProduct(g_trial).norm() <= (1 - 1e-4 * t) * residual;
+      if (accepted) {
+        y.swap(trial);
+        g.swap(g_trial);
+        r.swap(r_trial);
+        D.swap(D_trial);
+        status.swap(status_trial);
+        value = next;
+      }
+    }
+    if (!accepted) break;
+  }
+  if (!result.converged) return result;
+  // The impulses r = P_K(J y), and y kept for the next step (0 for the bodies not polished).
+  for (std::size_t i = 0; i < np; ++i) {
+    ContactRow& row = rows[stick[i]];
+    apply_impulse(row, r[i] - row.r, inv, v);
+    row.r = r[i];
+    row.status = status[i];
+  }
+  std::fill(rest_y_.begin(), rest_y_.end(), Vec6::Zero());
+  for (int i = 0; i < m; ++i) rest_y_[bodies[i]] = y.segment<6>(6 * i);
+  result.applied = true;
+  result.rows = int(np);
+  return result;
 }
 
 }  // namespace grainbreak

@@ -17,6 +17,8 @@ struct PolishResult {
   int released = 0;      // loaded points set open (an open gap, or pulled by the solve)
   int rounds = 0;        // active-set rounds (solves) done
   int clamped = 0;       // of which brought back to their cone (r_n >= 0, |r_t| <= mu r_n)
+  int factorizations = 0;  // numeric factorisations done (rest: 0 where the last step's y still holds)
+  bool converged = false;  // rest: the bodies came to rest within its velocity bound
 };
 
 // Where the closed points (gap <= open_speed x h) lock every body they touch (J_S, their rows,
@@ -40,28 +42,55 @@ class StickPolish {
   PolishResult polish(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const std::vector<InverseMass>& inv,
                       double open_speed, bool whole);
 
+  // Rest with cone-feasible impulses: on the same set and bodies as polish, the least-norm r in
+  // the cones with J_S^T r = b (b = -M v + J_S^T r_S: the bodies at rest), by semismooth Newton on
+  // its dual, max_y b.y - |P_K(J_S y)|^2 / 2, with r = P_K(J_S y) (P_K: projection on each point's
+  // Coulomb cone; the Newton matrix J_S^T dP_K J_S has polish's 6 x 6 block pattern). No point is
+  // pulled and none leaves its cone, so no active-set guess is needed (an arch's least-norm
+  // impulses pull at hundreds of points). y starts from the last step's (a static structure: its
+  // bodies' y still solves, verified without a factorisation); the numeric factorisation is
+  // reused while the matrix is the same bit for bit. Applied where the points' velocities reach
+  // rest_speed_factor x open_speed within max_newton iterations, else not (applied = false).
+  PolishResult rest(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const std::vector<InverseMass>& inv,
+                    double open_speed);
+
   // A copy (a copied World) starts with an empty work space: the analysis is only a cache.
   StickPolish() = default;
   StickPolish(const StickPolish&) {}
   StickPolish& operator=(const StickPolish&) {
     solver_.reset();
     pattern_.clear();
+    factored_.clear();
+    rest_y_.clear();
     return *this;
   }
 
  private:
+  using Sparse = Eigen::SparseMatrix<double, Eigen::ColMajor, int>;
+  using Solver = Eigen::SimplicialLDLT<Sparse, Eigen::Lower, Eigen::AMDOrdering<int>>;
   static constexpr int max_rounds = 16;  // active-set rounds (solves) at most
+  static constexpr int max_newton = 40;  // rest: Newton iterations at most
+  static constexpr double rest_speed_factor = 1e-6;  // rest: point velocities within this x open_speed
+  static constexpr double regularization = 1e-9;      // rest: added to the Jacobi-scaled Newton matrix's diagonal
+  // The closed points touching only bodies they lock (`stick`), with the loaded points of open
+  // gaps beside them released; false where the polish is not applicable (see polish).
+  bool prepare(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const std::vector<InverseMass>& inv,
+               double open_speed, std::vector<int>& stick, PolishResult& result);
+  // Factorises H (pattern `pattern`: its body pairs, its last entry the body count; the ordering and
+  // symbolic analysis are kept while it holds) unless H equals the last factorised matrix bit for
+  // bit; false where a pivot of the Jacobi-scaled H is not above min_pivot.
+  bool factorize(const Sparse& H, const std::vector<int>& pattern, double min_pivot, PolishResult& result);
   // dr (one per point of `stick`) = J_S y with (J_S^T J_S) y = -M v over the bodies the set
   // touches; false where J_S^T J_S is singular.
   bool solve(const std::vector<ContactRow>& rows, const std::vector<int>& stick, const std::vector<Vec6>& v,
-             const std::vector<InverseMass>& inv, std::vector<Vec3>& dr);
+             const std::vector<InverseMass>& inv, std::vector<Vec3>& dr, PolishResult& result);
   // Row i of the set's part of u for side a or b, J (free point) or e e^T J (direction_[i] = e).
   Eigen::Matrix<double, 3, 6> projected_jacobian(const ContactRow& row, bool b_side, std::size_t i) const;
   bool whole_ = false;           // this polish solves for the set's whole impulses (else their change)
   std::vector<Vec3> direction_;  // per point of the set: its cone line (unit), or 0 (free)
-  using Sparse = Eigen::SparseMatrix<double, Eigen::ColMajor, int>;
-  using Solver = Eigen::SimplicialLDLT<Sparse, Eigen::Lower, Eigen::AMDOrdering<int>>;
   std::unique_ptr<Solver> solver_;
+  std::vector<double> factored_;  // values of the matrix solver_ holds (empty: none)
+  std::vector<Vec6> rest_y_;      // rest: per body, the last step's dual variable y (0: none)
   std::vector<int> pattern_;  // body pairs of the last analysed pattern (the analysis is reused while it holds)
   std::vector<char> locked_;  // per body: locked by the candidate points (or not movable)
   std::vector<int> index_;    // per body: its index among the polished bodies, or -1

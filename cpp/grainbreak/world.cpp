@@ -590,6 +590,7 @@ const StepStats& World::step() {
   stats_.solver_seconds = seconds_since(t_solve);
   stats_.iterations = res.iterations;
   stats_.polishes = res.polishes;
+  stats_.factorizations = res.factorizations;
   stats_.error = res.error;
   stats_.converged = res.converged;
   stats_.contacts = int(rows_.size());

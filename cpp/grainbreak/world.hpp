@@ -60,6 +60,7 @@ struct StepStats {
   double velocity_scale = 0;    // V of the step's velocity criterion, m/s (MODEL.md §6)
   int warm_started = 0;         // contact points that found last step's impulse
   int polishes = 0;             // stick polishes kept (NlgsSettings::polish)
+  int factorizations = 0;       // numeric factorisations the polishes did
   int worst_contact = -1;       // velocity criterion: index in contacts() of the point with the
                                 // largest error at exit (-1: none, or a bond point)
   int contacts = 0;             // contact points in the step's problem (bond points included)
