@@ -329,6 +329,8 @@ void bind_world(py::module_& m) {
           },
           "None (default): each step's rows are solved in assembly order; an integer >= 0: in a random order "
           "drawn from (seed, step), the same on every platform (a robustness check of NLGS's path).")
+      .def_property("reuse_still_pairs", &World::reuse_still_pairs, &World::set_reuse_still_pairs,
+                    "True (default): pairs whose two bodies have the same pose and inverse mass as at the last step, bit for bit (a still structure brought to rest by the stick polish), reuse its narrow phase and rows; exact (results are bit-identical with False). Never in the rigid-fragment step.")
       .def_property("warm_start_scale", &World::warm_start_scale, &World::set_warm_start_scale,
                     "Factor on the warm-start impulses of each step (default 1: the last step's impulses "
                     "as they are). A quasi-static load ramp sets it to the ratio of the load to come to the "
@@ -349,6 +351,7 @@ void bind_world(py::module_& m) {
                                d["bond_points"] = s.bond_points;
                                d["broken_points"] = s.broken_points;
                                d["pairs_tested"] = s.pairs_tested;
+                               d["pairs_reused"] = s.pairs_reused;
                                d["detection_seconds"] = s.detection_seconds;
                                d["solver_seconds"] = s.solver_seconds;
                                d["clusters"] = s.rigid.clusters;

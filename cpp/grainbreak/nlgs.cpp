@@ -213,9 +213,6 @@ bool unload_open_point(std::vector<ContactRow>& rows, int k, const Vec3& uk, con
 
 }  // namespace
 
-// Below this x tolerance a converged step's error is round-off: no rest polish is tried there.
-constexpr double rest_floor = 1e-6;
-
 // How many rows ahead the sweep prefetches (a row is ~9 cache lines).
 constexpr std::size_t prefetch_ahead = 2;
 
@@ -284,11 +281,12 @@ NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const
     if (!std::isfinite(result.error)) break;
     // Stick polish: kept only where it lowers the error; else the impulses and velocities go back.
     // A converged step may still keep velocities up to tolerance x V (NLGS's residual): with the
-    // polish on, rest alone is tried there too (cheap where the last step's rest still holds), so
-    // that a static structure keeps no residual motion (the tower drifted 3.4e-6 of a size in
-    // 10^4 steps by such steps, docs/design.md).
+    // polish on, rest alone is tried there too (no factorisation where the last step's rest still
+    // holds; backing off where it fails, see StickPolish::settle_due), so that a static structure
+    // keeps no residual motion (the tower drifted 3.4e-6 of a size in 10^4 steps by such steps)
+    // and its poses stay the same bit for bit (docs/design.md).
     const bool above = result.error > settings.tolerance;
-    const bool settle = !above && result.error > rest_floor * settings.tolerance;
+    const bool settle = polish && settings.polish && !above && polish->settle_due();
     if (polish && settings.polish && (above || settle) && result.iterations >= next_polish) {
       next_polish = 2 * result.iterations;
       const NlgsResult before = result;
@@ -306,7 +304,10 @@ NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const
                                              : polish->polish(rows, v, inv, open_speed, variant == 2);
         factorized += pr.factorizations;
         if (pr.applied) evaluate();
-        if (pr.applied && result.error < before.error) {
+        // Kept where it lowers the error; a converged step's rest where the step stays converged.
+        const bool kept = pr.applied && (settle ? result.error <= settings.tolerance : result.error < before.error);
+        if (settle) polish->settled(kept);
+        if (kept) {
           ++result.polishes;
           break;
         }

@@ -272,27 +272,29 @@ bool StickPolish::factorize(const Sparse& H, const std::vector<int>& pattern, do
 
 namespace {
 
-// Projection r of w on the cone |r_t| <= mu r_n and its derivative D (the Newton matrix's block);
+// Projection r of w on the cone |r_t| <= mu r_n and, where D is given, its derivative (the Newton matrix's block);
 // returns the point's status at r: open (w in the polar cone, r = 0), stick (inside) or slide.
-ContactStatus project_on_cone(const Vec3& w, double mu, Vec3& r, Mat3& D) {
-  const double s = std::hypot(w[1], w[2]);
+ContactStatus project_on_cone(const Vec3& w, double mu, Vec3& r, Mat3* D) {
+  const double s = std::sqrt(w[1] * w[1] + w[2] * w[2]);
   if (w[0] >= 0 && s <= mu * w[0]) {
     r = w;
-    D.setIdentity();
+    if (D) D->setIdentity();
     return ContactStatus::stick;
   }
   if (mu * s <= -w[0]) {
     r.setZero();
-    D.setZero();
+    if (D) D->setZero();
     return ContactStatus::open;
   }
   // On the cone: r = alpha (1, mu t), alpha = (w_n + mu s) / (1 + mu^2), t = w_t / s (s > 0 here).
   const double alpha = (w[0] + mu * s) / (1 + mu * mu);
   const Eigen::Vector2d t(w[1] / s, w[2] / s);
   r = Vec3(alpha, mu * alpha * t[0], mu * alpha * t[1]);
-  const Vec3 e(1, mu * t[0], mu * t[1]);
-  D = e * e.transpose() / (1 + mu * mu);
-  D.bottomRightCorner<2, 2>() += (mu * alpha / s) * (Eigen::Matrix2d::Identity() - t * t.transpose());
+  if (D) {
+    const Vec3 e(1, mu * t[0], mu * t[1]);
+    *D = e * e.transpose() / (1 + mu * mu);
+    D->bottomRightCorner<2, 2>() += (mu * alpha / s) * (Eigen::Matrix2d::Identity() - t * t.transpose());
+  }
   return ContactStatus::slide;
 }
 
@@ -315,9 +317,14 @@ PolishResult StickPolish::rest(std::vector<ContactRow>& rows, std::vector<Vec6>&
   const int m = int(bodies.size());
   if (m == 0) return result;
   const std::size_t np = stick.size();
-  std::vector<Jac> Ja(np), Jb(np);
-  std::vector<int> ia(np), ib(np), block(np, -1), pattern;
-  std::unordered_map<uint64_t, int> block_of;
+  // Work arrays (members: their memory is kept from step to step).
+  std::vector<Jac>& Ja = ja_;
+  std::vector<Jac>& Jb = jb_;
+  std::vector<int>& ia = ia_;
+  std::vector<int>& ib = ib_;
+  std::vector<int>& block = block_;
+  Ja.resize(np), Jb.resize(np), ia.resize(np), ib.resize(np), block.assign(np, -1);
+  std::vector<int> pattern;
   Eigen::VectorXd diag = Eigen::VectorXd::Zero(6 * m);
   for (std::size_t i = 0; i < np; ++i) {
     const ContactRow& row = rows[stick[i]];
@@ -327,15 +334,21 @@ PolishResult StickPolish::rest(std::vector<ContactRow>& rows, std::vector<Vec6>&
     Jb[i] = side_jacobian(row, true);
     if (ia[i] >= 0) diag.segment<6>(6 * ia[i]) += Ja[i].colwise().squaredNorm().transpose();
     if (ib[i] >= 0) diag.segment<6>(6 * ib[i]) += Jb[i].colwise().squaredNorm().transpose();
-    if (ia[i] >= 0 && ib[i] >= 0) {
+  }
+  // The Newton matrix's body-pair blocks (pattern, block), made at the first Newton iteration:
+  // a still structure's step needs none.
+  const auto make_pattern = [&]() {
+    std::unordered_map<uint64_t, int> block_of;
+    for (std::size_t i = 0; i < np; ++i) {
+      if (ia[i] < 0 || ib[i] < 0) continue;
       const int hi = std::max(ia[i], ib[i]), lo = std::min(ia[i], ib[i]);
       const auto [it, inserted] = block_of.try_emplace((uint64_t(hi) << 32) | uint64_t(lo), int(pattern.size() / 2));
       if (inserted) pattern.push_back(hi), pattern.push_back(lo);
       block[i] = it->second;
     }
-  }
-  pattern.push_back(m);
-  pattern.push_back(-1);  // marks rest's matrix (never equal to a polish pattern)
+    pattern.push_back(m);
+    pattern.push_back(-1);  // marks rest's matrix (never equal to a polish pattern)
+  };
   // Jacobi scaling of J_S^T J_S (z = y / s), fixed over the iterations.
   if (!(diag.minCoeff() > 0)) return result;
   const Eigen::VectorXd s = diag.cwiseSqrt().cwiseInverse();
@@ -357,11 +370,12 @@ PolishResult StickPolish::rest(std::vector<ContactRow>& rows, std::vector<Vec6>&
   if (int(rest_y_.size()) != n) rest_y_.assign(n, Vec6::Zero());
   Eigen::VectorXd y(6 * m), g(6 * m), trial(6 * m), g_trial(6 * m);
   for (int i = 0; i < m; ++i) y.segment<6>(6 * i) = rest_y_[bodies[i]];
-  std::vector<Vec3> r(np), r_trial(np);
-  std::vector<Mat3> D(np), D_trial(np);
-  std::vector<ContactStatus> status(np), status_trial(np);
+  std::vector<Vec3>&r = r_, &r_trial = r_trial_;
+  std::vector<Mat3>&D = d_, &D_trial = d_trial_;
+  std::vector<ContactStatus>&status = status_, &status_trial = status_trial_;
+  r.resize(np), r_trial.resize(np), D.resize(np), D_trial.resize(np), status.resize(np), status_trial.resize(np);
   // The dual's value b.y - |r|^2 / 2 at y, with r = P_K(J y) per point and the gradient b - J^T r.
-  const auto evaluate = [&](const Eigen::VectorXd& at, std::vector<Vec3>& rr, std::vector<Mat3>& DD,
+  const auto evaluate = [&](const Eigen::VectorXd& at, std::vector<Vec3>& rr, std::vector<Mat3>* DD,
                             std::vector<ContactStatus>& st, Eigen::VectorXd& grad) {
     double value = b.dot(at);
     grad = b;
@@ -369,7 +383,7 @@ PolishResult StickPolish::rest(std::vector<ContactRow>& rows, std::vector<Vec6>&
       Vec3 w = Vec3::Zero();
       if (ia[i] >= 0) w += Ja[i] * at.segment<6>(6 * ia[i]);
       if (ib[i] >= 0) w += Jb[i] * at.segment<6>(6 * ib[i]);
-      st[i] = project_on_cone(w, rows[stick[i]].mu, rr[i], DD[i]);
+      st[i] = project_on_cone(w, rows[stick[i]].mu, rr[i], DD ? &(*DD)[i] : nullptr);
       value -= 0.5 * rr[i].squaredNorm();
       if (ia[i] >= 0) grad.segment<6>(6 * ia[i]) -= Ja[i].transpose() * rr[i];
       if (ib[i] >= 0) grad.segment<6>(6 * ib[i]) -= Jb[i].transpose() * rr[i];
@@ -389,12 +403,13 @@ PolishResult StickPolish::rest(std::vector<ContactRow>& rows, std::vector<Vec6>&
       Vec3 w = Vec3::Zero();
       if (ia[i] >= 0) w += Ja[i] * u[ia[i]];
       if (ib[i] >= 0) w += Jb[i] * u[ib[i]];
-      if (!(w.norm() <= rest_speed)) return false;
+      if (!(w.squaredNorm() <= rest_speed * rest_speed)) return false;
     }
     return true;
   };
-  double value = evaluate(y, r, D, status, g);
-  std::vector<Mat6> dblock(m), oblock(pattern.size() / 2 - 1);
+  // The derivatives D are computed only where a Newton iteration needs them.
+  double value = evaluate(y, r, nullptr, status, g);
+  std::vector<Mat6> dblock(m), oblock;
   for (int it = 0; it <= max_newton; ++it) {
     if (at_rest(g)) {
       result.converged = true;
@@ -402,6 +417,11 @@ PolishResult StickPolish::rest(std::vector<ContactRow>& rows, std::vector<Vec6>&
     }
     if (it == max_newton) break;
     result.rounds = it + 1;
+    if (it == 0) {
+      make_pattern();
+      oblock.resize(pattern.size() / 2 - 1);
+      value = evaluate(y, r, &D, status, g);
+    }
     // Newton matrix J^T D J by 6 x 6 blocks (lower part), Jacobi-scaled and regularised.
     for (Mat6& B : dblock) B.setZero();
     for (Mat6& B : oblock) B.setZero();
@@ -438,7 +458,7 @@ PolishResult StickPolish::rest(std::vector<ContactRow>& rows, std::vector<Vec6>&
     bool accepted = false;
     for (int halving = 0; halving < 30 && !accepted; ++halving, t *= 0.5) {
       trial = y + t * step;
-      const double next = evaluate(trial, r_trial, D_trial, status_trial, g_trial);
+      const double next = evaluate(trial, r_trial, &D_trial, status_trial, g_trial);
       accepted = next >= value + 1e-4 * t * slope || s.cwiseProduct(g_trial).norm() <= (1 - 1e-4 * t) * residual;
       if (accepted) {
         y.swap(trial);
@@ -459,8 +479,14 @@ PolishResult StickPolish::rest(std::vector<ContactRow>& rows, std::vector<Vec6>&
     row.r = r[i];
     row.status = status[i];
   }
+  // The polished bodies are at rest: their velocities are set to zero exactly, not left at the
+  // round-off of the impulses' sum (within rest_speed of it), so that their poses stay the same
+  // bit for bit and a still structure's next step sees the same geometry.
   std::fill(rest_y_.begin(), rest_y_.end(), Vec6::Zero());
-  for (int i = 0; i < m; ++i) rest_y_[bodies[i]] = y.segment<6>(6 * i);
+  for (int i = 0; i < m; ++i) {
+    rest_y_[bodies[i]] = y.segment<6>(6 * i);
+    v[bodies[i]].setZero();
+  }
   result.applied = true;
   result.rows = int(np);
   return result;

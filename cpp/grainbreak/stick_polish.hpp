@@ -1,5 +1,6 @@
 // Stick polish: one exact linear solve on NLGS's stick set, in body space (issue 11 §2).
 #pragma once
+#include <algorithm>
 #include <memory>
 #include <vector>
 
@@ -54,6 +55,17 @@ class StickPolish {
   PolishResult rest(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const std::vector<InverseMass>& inv,
                     double open_speed);
 
+  // Whether a converged step should try rest (solve_nlgs): always while rest keeps succeeding;
+  // after a failure (bodies that move) only every 2, 4, ..., 64 converged steps.
+  bool settle_due() {
+    if (settle_skip_ > 0) --settle_skip_;
+    return settle_skip_ == 0;
+  }
+  void settled(bool ok) {
+    settle_backoff_ = ok ? 0 : std::min(64, std::max(1, 2 * settle_backoff_));
+    settle_skip_ = settle_backoff_;
+  }
+
   // A copy (a copied World) starts with an empty work space: the analysis is only a cache.
   StickPolish() = default;
   StickPolish(const StickPolish&) {}
@@ -91,6 +103,14 @@ class StickPolish {
   std::unique_ptr<Solver> solver_;
   std::vector<double> factored_;  // values of the matrix solver_ holds (empty: none)
   std::vector<Vec6> rest_y_;      // rest: per body, the last step's dual variable y (0: none)
+  int settle_backoff_ = 0, settle_skip_ = 0;  // settle_due's back-off after a failed rest
+  // rest's work arrays, per point of the set: sides' Jacobians and polished-body indices, body-pair
+  // block, impulses, derivatives and statuses (at y and at a line-search trial)
+  std::vector<Eigen::Matrix<double, 3, 6>> ja_, jb_;
+  std::vector<int> ia_, ib_, block_;
+  std::vector<Vec3> r_, r_trial_;
+  std::vector<Mat3> d_, d_trial_;
+  std::vector<ContactStatus> status_, status_trial_;
   std::vector<int> pattern_;  // body pairs of the last analysed pattern (the analysis is reused while it holds)
   std::vector<char> locked_;  // per body: locked by the candidate points (or not movable)
   std::vector<int> index_;    // per body: its index among the polished bodies, or -1

@@ -216,11 +216,15 @@ void World::detect(const std::vector<Pose>& poses, double alert) {
   manifold_pairs_.clear();
   Manifold m;
   for (const auto& [a, b] : pairs_) {
-    if (collide(models_[a].shape, poses[a], models_[b].shape, poses[b], alert, m) && m.count > 0) {
+    const bool reused = still_pairs_.find(a, b, m);
+    if (!reused && !collide(models_[a].shape, poses[a], models_[b].shape, poses[b], alert, m)) m.count = 0;
+    still_pairs_.add(a, b, m, reused);
+    if (m.count > 0) {
       manifolds_.push_back(m);
       manifold_pairs_.emplace_back(a, b);
     }
   }
+  stats_.pairs_reused = still_pairs_.reused();
 }
 
 bool World::fill_row(ContactRow& row, int a, int b, const Mat3& C, const Vec3& point, double gap,
@@ -293,7 +297,7 @@ void World::assemble_bonds(const std::vector<Pose>& poses, const std::vector<Inv
 }
 
 void World::assemble(const std::vector<Pose>& poses, const std::vector<InverseMass>& inv) {
-  rows_.clear();
+  still_pairs_.keep_rows(rows_);
   records_.clear();
   warm_next_.clear();
   warm_used_.assign(warm_.size(), 0);
@@ -353,10 +357,24 @@ void World::assemble(const std::vector<Pose>& poses, const std::vector<InverseMa
         }
         if (duplicate) continue;
       }
+      // A still pair's row is the last step's, its step state reset (still_pairs.hpp).
       ContactRow row;
-      if (!fill_row(row, a, b, C, mp.point, mp.gap, poses, inv)) continue;
-      row.mu = mu;
-      row.local = make_local_problem(row.local.W, row.mu);
+      const int previous = still_pairs_.row(int(k), p);
+      const bool same = previous >= 0 && still_pairs_.previous_row(previous).mu == mu;
+      if (same) {
+        row = still_pairs_.previous_row(previous);
+        row.r.setZero();
+        row.status = ContactStatus::open;
+        row.slip_rate = 0;
+        row.q = local_velocity(row, velocities_);
+      } else if (previous == -1 || !fill_row(row, a, b, C, mp.point, mp.gap, poses, inv)) {
+        still_pairs_.set_row(int(k), p, -1);
+        continue;
+      } else {
+        row.mu = mu;
+        row.local = make_local_problem(row.local.W, row.mu);
+      }
+      still_pairs_.set_row(int(k), p, int(rows_.size()));
       if (shared) {
         shared->push_back(int(records_.size()));
         record_richness.resize(records_.size() + 1);
@@ -543,6 +561,7 @@ const StepStats& World::step() {
 
   // Detection and the step's problem at q_m.
   const auto t_detect = Clock::now();
+  still_pairs_.begin(poses, inv, alert(), reuse_still_pairs_ && !settings_.rigid_fragments);
   detect(poses, alert());
   assemble(poses, inv);
   stats_.detection_seconds = seconds_since(t_detect);

@@ -11,6 +11,7 @@
 #include "grainbreak/narrow_phase.hpp"
 #include "grainbreak/nlgs.hpp"
 #include "grainbreak/stick_polish.hpp"
+#include "grainbreak/still_pairs.hpp"
 #include "grainbreak/rigid_fragments.hpp"
 
 namespace grainbreak {
@@ -67,6 +68,7 @@ struct StepStats {
   int bond_points = 0;          // of which bond points (intact or broken, of active bonds)
   int broken_points = 0;        // bond points that broke in this step
   int pairs_tested = 0;         // pairs that reached the narrow phase
+  int pairs_reused = 0;         // of which reused from the last step (still_pairs.hpp)
   double detection_seconds = 0;
   double solver_seconds = 0;
   RigidFragmentStats rigid;     // rigid-fragment step only (all 0 otherwise)
@@ -97,6 +99,10 @@ class World {
   // Solve each step's rows in a random order drawn from (seed, step) (a robustness check: how much
   // of a result is NLGS's path); seed < 0 restores the assembly order (the default).
   void set_row_order_seed(long long seed) { row_order_seed_ = seed; }
+  // Reuse of the narrow phase and rows of pairs whose bodies have not moved bit for bit
+  // (still_pairs.hpp; exact, on by default; the rigid-fragment step never reuses).
+  void set_reuse_still_pairs(bool reuse) { reuse_still_pairs_ = reuse; }
+  bool reuse_still_pairs() const { return reuse_still_pairs_; }
   long long row_order_seed() const { return row_order_seed_; }
 
   // Bonds: bodies must share a face (found geometrically); c_t < 0 means c_t = c_n. Stiffnesses
@@ -166,6 +172,8 @@ class World {
   std::vector<ContactRow> rows_;  // bond points first, then contact points
   RowGroups groups_;              // the face manifolds' rows (assemble, then in solved order)
   StickPolish polish_;            // the stick polish's work space (kept: its analysis is reused)
+  StillPairs still_pairs_;        // the last step's manifolds and rows, for pairs that have not moved
+  bool reuse_still_pairs_ = true;
   std::vector<std::pair<int, int>> bond_rows_;  // (bond, point) of each leading bond row
   std::vector<Vec6> velocities_;
   std::vector<InverseMass> inverse_masses_;  // of the last step (at its q_m)

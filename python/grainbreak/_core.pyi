@@ -159,6 +159,14 @@ class World:
     def row_order_seed(self, arg1: typing.Any) -> None:
         ...
     @property
+    def reuse_still_pairs(self) -> bool:
+        """
+        True (default): pairs whose two bodies have the same pose and inverse mass as at the last step, bit for bit (a still structure brought to rest by the stick polish), reuse its narrow phase and rows; exact (results are bit-identical with False). Never in the rigid-fragment step.
+        """
+    @reuse_still_pairs.setter
+    def reuse_still_pairs(self, arg1: bool) -> None:
+        ...
+    @property
     def warm_start_scale(self) -> float:
         """
         Factor on the warm-start impulses of each step (default 1: the last step's impulses as they are). A quasi-static load ramp sets it to the ratio of the load to come to the last one's, so the warm start is the last solution scaled to the new load. Kept until changed.
