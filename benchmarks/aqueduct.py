@@ -1,9 +1,11 @@
 """LMGC90's Aqueduc_PR (321 polyhedra on a plane) with LMGC90's settings, beside LMGC90's figures.
 
     .venv/bin/python benchmarks/aqueduct.py [--steps 2400] [--repeats 1] [--tolerance T] [--exact]
-        [--criterion velocity|siconos] [--polish]
+        [--criterion velocity|siconos] [--polish] [--no-still-pairs]
 
-``--polish`` turns on the stick polish (docs/design.md) and prints how many steps kept one.
+``--polish`` turns on the stick polish (docs/design.md) and prints how many steps kept one and its
+factorisations per step; ``--no-still-pairs`` turns off the reuse of still pairs' narrow phase and
+rows (World.reuse_still_pairs; exact, so only the time changes).
 Prints ms per step (wall and CPU: process time), contacts and sweeps per step, ns per contact-point update, the detection and
 solver shares, and how still the structure stays (issue 11): the largest block displacement and
 the deepest penetration (most negative contact gap of the step) at steps/6, steps/2, 2 steps/3
@@ -81,7 +83,8 @@ def exact_penetration(world, pairs):
     return deepest
 
 
-def run(path, steps, tolerance=None, exact=False, criterion=None, max_iterations=None, polish=False):
+def run(path, steps, tolerance=None, exact=False, criterion=None, max_iterations=None, polish=False,
+        still_pairs=True):
     overrides = {} if tolerance is None else {"tolerance": tolerance, "max_iterations": 100_000}
     if polish:
         overrides["polish"] = True
@@ -90,6 +93,7 @@ def run(path, steps, tolerance=None, exact=False, criterion=None, max_iterations
     if max_iterations is not None:
         overrides["max_iterations"] = max_iterations
     world, info = scenes.load_npz(path, **overrides)
+    world.reuse_still_pairs = still_pairs
     blocks = np.nonzero(~info["fixed"])[0]
     x0 = world.positions[blocks].copy()
     checkpoints = sorted({max(1, steps // 6), max(1, steps // 2), max(1, 2 * steps // 3), steps})
@@ -149,15 +153,18 @@ def main(argv=None):
     parser.add_argument("--max-iterations", type=int, default=None,
                         help="sweep limit (default: the scene's, or 100 000 with --tolerance)")
     parser.add_argument("--polish", action="store_true", help="the stick polish on (docs/design.md)")
+    parser.add_argument("--no-still-pairs", action="store_true",
+                        help="no reuse of still pairs' narrow phase and rows (World.reuse_still_pairs = False)")
     parser.add_argument("--exact", action="store_true", help="also the exact (separating-axis) penetration at the end")
     args = parser.parse_args(argv)
     outcomes = [run(args.scene, args.steps, args.tolerance, args.exact, args.criterion,
-                    args.max_iterations, args.polish) for _ in range(args.repeats)]
+                    args.max_iterations, args.polish, not args.no_still_pairs) for _ in range(args.repeats)]
     checkpoints = outcomes[0][1]
     runs = [r for r, _ in outcomes]
     med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
     tolerance = "scene default" if args.tolerance is None else f"{args.tolerance:g}"
     tolerance += f", criterion {args.criterion or 'default'}" + (", polish" if args.polish else "")
+    tolerance += ", no still pairs" if args.no_still_pairs else ""
     print(f"aqueduct: {args.steps} steps, tolerance {tolerance}, median of {args.repeats} runs "
           "(shared machine: times are contended, sweeps are not)")
     print(f"{'':28} {'grainbreak':>12} {'LMGC90':>10} {'ratio':>8}")

@@ -100,9 +100,10 @@ struct NlgsSettings {
   StopCriterion criterion = StopCriterion::siconos;
   double velocity_scale = 0;  // V, m/s, of the velocity criterion (a World sets it each step)
   // Stick polish (stick_polish.hpp, docs/design.md) tried where the error is above tolerance:
-  // after the first sweep, then after sweeps 2, 4, 8, ...; kept only where it lowers the error.
-  // Opt-in: it brings a static structure to rest in one solve (a tower of 20 boxes: 1 sweep per
-  // step), but one try costs tens of sweeps on the aqueduct (3 000 points, docs/design.md).
+  // after the first sweep, then after sweeps 2, 4, 8, ...; kept only where it lowers the error;
+  // its rest also on converged steps (see solve_nlgs). Opt-in: it brings a static structure to
+  // rest (the aqueduct: still from t = 0 at 1 sweep per step), but it changes the solution path of
+  // every scene without bonds (docs/design.md, Stillness).
   bool polish = false;
 };
 
