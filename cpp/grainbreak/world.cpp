@@ -270,18 +270,25 @@ void World::detect(const std::vector<Pose>& poses, double alert) {
   };
   Manifold m;
   for (const auto& [a, b] : pairs_) {
-    // Bounding spheres farther apart than alert (with the pre-test's margin): collide() rejects
-    // them first, after its change of frame; this test reads only a compact array.
-    const Vec3 d = spheres_[b].head<3>() - spheres_[a].head<3>();
-    const double reach = spheres_[a][3] + spheres_[b][3];
-    const double sphere_gap = alert + reach + 1e-12 * (d.norm() + reach);
-    if (d.squaredNorm() > sphere_gap * sphere_gap) continue;
-    if (separated_by_face_plane(posed(a), posed(b), alert)) continue;
-    if (collide(models_[a].shape, poses[a], models_[b].shape, poses[b], alert, m) && m.count > 0) {
+    // A still pair reuses the last step's manifold (still_pairs.hpp). Otherwise: bounding spheres
+    // farther apart than alert (with the pre-test's margin), which collide() rejects first after
+    // its change of frame (this test reads only a compact array), then a face plane, then collide().
+    const bool reused = still_pairs_.find(a, b, m);
+    if (!reused) {
+      const Vec3 d = spheres_[b].head<3>() - spheres_[a].head<3>();
+      const double reach = spheres_[a][3] + spheres_[b][3];
+      const double sphere_gap = alert + reach + 1e-12 * (d.norm() + reach);
+      if (d.squaredNorm() > sphere_gap * sphere_gap || separated_by_face_plane(posed(a), posed(b), alert) ||
+          !collide(models_[a].shape, poses[a], models_[b].shape, poses[b], alert, m))
+        m.count = 0;
+    }
+    still_pairs_.add(a, b, m, reused);
+    if (m.count > 0) {
       manifolds_.push_back(m);
       manifold_pairs_.emplace_back(a, b);
     }
   }
+  stats_.pairs_reused = still_pairs_.reused();
 }
 
 bool World::fill_row(ContactRow& row, int a, int b, const Mat3& C, const Vec3& point, double gap,
@@ -356,7 +363,7 @@ void World::assemble_bonds(const std::vector<Pose>& poses, const std::vector<Inv
 }
 
 void World::assemble(const std::vector<Pose>& poses, const std::vector<InverseMass>& inv) {
-  rows_.clear();
+  still_pairs_.keep_rows(rows_);
   records_.clear();
   warm_next_.clear();
   warm_runs_.clear();
@@ -434,14 +441,30 @@ void World::assemble(const std::vector<Pose>& poses, const std::vector<InverseMa
         }
         if (duplicate) continue;
       }
-      // Built in place (a row is 560 bytes): dropped again if it carries no impulse.
-      ContactRow& row = rows_.emplace_back();
-      if (!fill_row(row, a, b, C, mp.point, mp.gap, poses, inv)) {
-        rows_.pop_back();
+      // A still pair's row is the last step's, its step state reset (still_pairs.hpp); any other
+      // row is built in place (a row is 560 bytes) and dropped again if it carries no impulse.
+      const int previous = still_pairs_.row(int(k), p);
+      const bool same = previous >= 0 && still_pairs_.previous_row(previous).mu == mu;
+      if (!same && previous == -1) {
+        still_pairs_.set_row(int(k), p, -1);
         continue;
       }
-      row.mu = mu;
-      row.local = make_local_problem(row.local.W, row.mu);
+      ContactRow& row = rows_.emplace_back();
+      if (same) {
+        row = still_pairs_.previous_row(previous);
+        row.r.setZero();
+        row.status = ContactStatus::open;
+        row.slip_rate = 0;
+        row.q = local_velocity(row, velocities_);
+      } else if (!fill_row(row, a, b, C, mp.point, mp.gap, poses, inv)) {
+        rows_.pop_back();
+        still_pairs_.set_row(int(k), p, -1);
+        continue;
+      } else {
+        row.mu = mu;
+        row.local = make_local_problem(row.local.W, row.mu);
+      }
+      still_pairs_.set_row(int(k), p, int(rows_.size()) - 1);
       if (shared) {
         shared->push_back(int(records_.size()));
         record_richness.resize(records_.size() + 1);
@@ -628,6 +651,7 @@ const StepStats& World::step() {
 
   // Detection and the step's problem at q_m.
   const auto t_detect = Clock::now();
+  still_pairs_.begin(poses, inv, alert(), reuse_still_pairs_ && !settings_.rigid_fragments);
   detect(poses, alert());
   assemble(poses, inv);
   stats_.detection_seconds = seconds_since(t_detect);
@@ -675,6 +699,7 @@ const StepStats& World::step() {
   stats_.solver_seconds = seconds_since(t_solve);
   stats_.iterations = res.iterations;
   stats_.polishes = res.polishes;
+  stats_.factorizations = res.factorizations;
   stats_.error = res.error;
   stats_.converged = res.converged;
   stats_.contacts = int(rows_.size());
