@@ -34,7 +34,7 @@ Settings (name: what changes from the baseline, the crushing defaults):
   --append: keep the settings already in the CSVs and compare new ones with their reference there;
   --subset 0,1,7: crush only these grains (their indices among all), compared grain by grain)
 
-Writes crushing_robustness.csv (one row per setting and cohesion, appended as each setting
+Writes crushing_robustness.csv (--name: another stem; one row per setting and cohesion, appended as each setting
 finishes), crushing_robustness_runs.csv (every run: setting, grain, cohesion, force, steps, sweeps,
 cpu_seconds, ...) and crushing_robustness.png. The per-grain ratio is over the grains that split
 in both settings; median_abs_change is the median over grains of |force / reference force - 1|.
@@ -113,12 +113,14 @@ def main(argv=None):
     parser.add_argument("--subset", help="comma-separated grain indices: crush only these (default: all)")
     parser.add_argument("--workers", type=int, default=None, help="processes (default: every core)")
     parser.add_argument("--out", default=str(DEFAULT_OUT), help="output folder")
+    parser.add_argument("--name", default="crushing_robustness",
+                        help="stem of the files written in --out: NAME.csv, NAME_runs.csv, NAME.png")
     parser.add_argument("--plot-only", action="store_true", help="redraw the PNG from the CSV in --out")
     parser.add_argument("--append", action="store_true",
                         help="keep the CSVs' settings; compare new ones with their reference there")
     args = parser.parse_args(argv)
     if args.plot_only:
-        return plot(Path(args.out) / "crushing_robustness.csv", Path(args.out) / "crushing_robustness.png")
+        return plot(Path(args.out) / f"{args.name}.csv", Path(args.out) / f"{args.name}.png")
     cohesions = tuple(1e3 * float(c) for c in args.cohesions.split(","))
     names = args.settings.split(",")
     for name in names:
@@ -134,7 +136,7 @@ def main(argv=None):
     ids = np.arange(n_grains) if args.subset is None else np.array([int(i) for i in args.subset.split(",")])
     if args.subset is not None and not ((ids >= 0) & (ids < n_grains)).all():
         raise SystemExit(f"--subset: grain indices must be in 0 ... {n_grains - 1}, got {args.subset}")
-    path, runs_path = out / "crushing_robustness.csv", out / "crushing_robustness_runs.csv"
+    path, runs_path, png = out / f"{args.name}.csv", out / f"{args.name}_runs.csv", out / f"{args.name}.png"
     tables = read_runs(runs_path, cohesions) if args.append and runs_path.exists() else {}
     for p, columns in ((path, COLUMNS), (runs_path, RUN_COLUMNS)):
         if not (args.append and p.exists()):
@@ -179,8 +181,8 @@ def main(argv=None):
                                  int(table.runs["steps"][sel].sum())])
         print(f"{name:>14}: medians {np.array2string(table.summary['median'], precision=4)} N, "
               f"split {table.summary['n_split'].tolist()}, {times[name][0]:.1f} CPU s, {wall:.1f} s wall", flush=True)
-        plot(path, out / "crushing_robustness.png")
-    print(f"wrote {path} and crushing_robustness.png")
+        plot(path, png)
+    print(f"wrote {path}, {runs_path} and {png}")
 
 
 def read_runs(path, cohesions):
