@@ -15,7 +15,9 @@ reaches crushing.MAX_LOAD_FACTOR c d^2, the same number of steps at every size s
 rate grows as d^2). Both ends are printed for the study's grains per size.
 
   nice .venv/bin/python benchmarks/size_effect_cost.py --steps 0.02=3000,0.04=200,0.08=20
-  (--study FILE: another study file; --seed N; --out FOLDER for size_effect_cost.csv)
+  (--study FILE: another study file; --seed N; --out FOLDER for size_effect_cost.csv; --sizes 0.02,0.04:
+  a subset of the study's sizes; --set KEY=VALUE: a crushing parameter over the study file's, the
+  value in TOML, e.g. --set rigid_fragments=true --set row_order_seed=1 --csv size_effect_cost_rigid.csv)
 """
 from __future__ import annotations
 
@@ -23,6 +25,7 @@ import argparse
 import csv
 import math
 import time
+import tomllib
 from pathlib import Path
 
 from grainbreak import crushing, study
@@ -42,6 +45,17 @@ def steps_cap(text):
         size, _, steps = item.partition("=")
         caps[float(size)] = int(steps)
     return caps
+
+
+def setting(text):
+    """KEY=VALUE (VALUE in TOML) -> (key, value)."""
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    try:
+        return key.strip(), tomllib.loads(f"v = {value}")["v"]
+    except tomllib.TOMLDecodeError as e:
+        raise argparse.ArgumentTypeError(f"{text!r}: the value is not TOML ({e})") from None
 
 
 def max_steps_of(params, mesh):
@@ -84,20 +98,28 @@ def main():
                         help="SIZE=STEPS,...: at most STEPS steps per size (0: no cap)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=str(Path(__file__).parent / "results" / machine_name()))
+    parser.add_argument("--sizes", help="SIZE,...: these of the study's sizes only (m)")
+    parser.add_argument("--set", type=setting, action="append", default=[], metavar="KEY=VALUE",
+                        help="a crushing parameter over the study file's fixed ones (VALUE in TOML)")
+    parser.add_argument("--csv", default="size_effect_cost.csv", help="the CSV's name in --out")
     args = parser.parse_args()
     s = study.load(args.study)
-    sizes = s.grid["size"]
+    sizes = s.grid["size"] if args.sizes is None else [float(x) for x in args.sizes.split(",")]
+    unknown = [k for k, _ in args.set if k not in CRUSHING_DEFAULTS]
+    if unknown:
+        parser.error(f"--set: unknown crushing parameters {unknown}")
+    fixed = {**s.fixed, **dict(args.set)}
     grains = len(s.seeds)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    path = out / "size_effect_cost.csv"
+    path = out / args.csv
     rows = []
     t0 = time.perf_counter()
     with open(path, "w", newline="") as f:
         writer = csv.DictWriter(f, COLUMNS, lineterminator="\n")
         writer.writeheader()
         for size in sizes:
-            row = measure(s.fixed, size, args.seed, args.steps.get(size, 0))
+            row = measure(fixed, size, args.seed, args.steps.get(size, 0))
             rows.append(row)
             writer.writerow(row)
             f.flush()

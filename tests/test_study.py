@@ -421,3 +421,18 @@ def test_crushing_grains_scale_with_size_and_mesh_the_same_whatever_ran_before(c
     assert large.n_tets == pytest.approx(large.volume / 2e-7, rel=0.3) and large.n_tets > 4 * small.n_tets
     again = grain_mesh({"size": 0.04, "subgrain_volume": 2e-7, "seed": 4})
     assert np.array_equal(again.points, large.points) and np.array_equal(again.tets, large.tets)
+
+
+def test_crushing_run_passes_row_order_seed_and_rigid_fragments_to_crush():
+    from grainbreak import crushing
+    from grainbreak.experiments import crushing_run, grain_mesh
+
+    params = {"size": 0.02, "n_subgrains": 12, "seed": 1, "max_steps": 30}
+    mesh = crushing.rest_on_stable_face(grain_mesh(params))
+    default = crushing_run(params)
+    for options in ({"row_order_seed": 3}, {"rigid_fragments": True}):
+        run = crushing_run({**params, **options})
+        direct = crushing.crush(mesh, 1e5, max_steps=30, **options)
+        # The run is crush() with the option (the same sweeps, step by step), and not the default.
+        assert run["sweeps"] == direct.sweeps and np.array_equal(run["trace_sweeps"], direct.trace["sweeps"])
+        assert run["sweeps"] != default["sweeps"]

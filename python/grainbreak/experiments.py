@@ -43,6 +43,8 @@ CRUSHING_DEFAULTS = {
     "breaking": "status",      # bond breaking rule, "status" (LMGC90's) or "motion" (crushing.crush)
     "failure_fraction": None,  # None: the grain fails at its first split; f in (0, 1]: when its largest
                                # fragment holds less than f of its mass (crushing.crush; scales with size)
+    "row_order_seed": None,    # None: rows solved in order; an integer: shuffled every step (crushing.crush)
+    "rigid_fragments": False,  # True: each intact fragment solved as one rigid body (crushing.crush)
     "seed": 0,                 # grain shape: the same seed gives the same shape, scaled, at every size
 }
 _MESH_KEYS = ("size", "elongation", "vertex_range", "n_subgrains", "subgrain_volume", "seed")
@@ -81,7 +83,10 @@ def crushing_run(params):
     mesh = grain_mesh(p)
     out = {"size": float(p["size"]), "n_subgrains": int(mesh.n_tets)}
     options = {k: p[k] for k in ("dt", "density", "friction", "breaking", "tolerance", "max_iterations", "max_steps",
-                                 "plate_density", "young_modulus", "failure_fraction") if p[k] is not None}
+                                 "plate_density", "young_modulus", "failure_fraction", "row_order_seed")
+               if p[k] is not None}
+    if p["rigid_fragments"]:
+        options["rigid_fragments"] = True
     result = crushing.crush(crushing.rest_on_stable_face(mesh), p["cohesion"], p["load_rate"], **options).to_dict()
     trace = result.pop("trace", None) or {}
     out.update({k: v for k, v in result.items() if isinstance(v, (bool, int, float, str))})
