@@ -1,13 +1,20 @@
 """Does any crush() setting make the size study's large grains converge (issue #10)? For one grain
 of the study per size (examples/size_effect.toml's fixed parameters, --sizes, --seed), the first --steps
-steps of its crush under each setting of crush()'s tolerance, warm_start and max_iterations
-(sweep budget): steps converged (NLGS error <= tolerance), median error over all steps and over
-the last tenth, sweeps per step, CPU s per step (time.process_time of the crush; the machine is
-shared, the sweeps are not). Written to size_effect_convergence.csv as each setting finishes.
+steps of its crush under each setting (SETTINGS) of crush()'s tolerance, warm_start, max_iterations
+(sweep budget), row_order_seed (rows shuffled every step), rigid_fragments (each intact fragment one
+rigid body) and young_modulus (elastic-brittle bonds), and of the World's solver method ("hybrid":
+NLGS, then semismooth Newton; not a crush() option, so set here on the World that crush() builds).
+The settings not named are BASE's, given explicitly (crushing's defaults may change).
+Per setting: steps converged (the step's error <= tolerance), median error over all steps and over
+the last tenth, sweeps per step (NLGS sweeps plus Newton iterations; with rigid fragments the global
+problem's, the fallbacks' NLGS sweeps in their own column, with the steps that had a fallback),
+CPU s per step (time.process_time of the crush; the machine is shared, the sweeps are not).
+Written to size_effect_convergence.csv as each setting finishes (--append: after the file's rows).
 
   cd benchmarks && nice ../.venv/bin/python size_effect_convergence.py --sizes 0.04,0.08 --steps 60
-  (--settings NAME,...: a subset of SETTINGS; the 5000-sweep ones cost about 10 x the others)
-  nice ../.venv/bin/python size_effect_convergence.py --append --settings shuffled,rigid,...
+  (--settings NAME,...: a subset of SETTINGS; the 5000-sweep ones cost about 10 x the others, the
+  rigid ones at 8 cm ~40 CPU s a step, the hybrid ones at 8 cm 5-10 CPU s a step)
+  nice ../.venv/bin/python size_effect_convergence.py --append --settings elastic --sizes 0.08
 """
 from __future__ import annotations
 
@@ -45,9 +52,14 @@ SETTINGS = {
     "hybrid": {"solver": "hybrid"},
     "tol1e-4_hybrid": {"tolerance": 1e-4, "solver": "hybrid"},
     "tol1e-4_hybrid_sweeps5000": {"tolerance": 1e-4, "max_iterations": 5000, "solver": "hybrid"},
+    "elastic": {"young_modulus": 1e9},
+    "tol1e-4_elastic": {"tolerance": 1e-4, "young_modulus": 1e9},
+    "tol1e-4_elastic_sweeps5000": {"tolerance": 1e-4, "max_iterations": 5000, "young_modulus": 1e9},
+    "tol1e-4_elastic_shuffled": {"tolerance": 1e-4, "young_modulus": 1e9, **SHUFFLE},
+    "tol1e-4_elastic_shuffled_sweeps5000": {"tolerance": 1e-4, "max_iterations": 5000, "young_modulus": 1e9, **SHUFFLE},
 }
 COLUMNS = ("setting", "size_m", "seed", "subgrains", "tolerance", "max_iterations", "warm_start", "row_order_seed",
-           "rigid_fragments", "solver", "steps", "converged_steps", "median_error", "median_error_last_tenth",
+           "rigid_fragments", "young_modulus", "solver", "steps", "converged_steps", "median_error", "median_error_last_tenth",
            "sweeps_per_step", "fallback_steps", "fallback_sweeps_per_step", "cpu_per_step")
 
 
@@ -75,7 +87,7 @@ class _Watched:
 #: crush()'s settings that the benchmark varies, at the values of the first convergence measurement
 #: (given explicitly: crushing's defaults may change).
 BASE = {"tolerance": 1e-6, "max_iterations": 500, "warm_start": "scaled", "row_order_seed": None,
-        "rigid_fragments": False}
+        "rigid_fragments": False, "young_modulus": None}
 
 
 def crush_watched(mesh, cohesion, solver=None, **options):
