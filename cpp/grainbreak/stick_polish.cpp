@@ -206,20 +206,7 @@ bool StickPolish::solve(const std::vector<ContactRow>& rows, const std::vector<i
   for (int i = 0; i < m; ++i)
     for (int c = 0; c < 6; ++c) s[6 * i + c] = diagonal[i](c, c) > 0 ? 1.0 / std::sqrt(diagonal[i](c, c)) : 0.0;
   if (!(s.minCoeff() > 0)) return false;
-  triplets_.clear();
-  triplets_.reserve(std::size_t(21 * m + 36 * off.size()));
-  for (int i = 0; i < m; ++i)
-    for (int c = 0; c < 6; ++c)
-      for (int r = c; r < 6; ++r)
-        triplets_.emplace_back(6 * i + r, 6 * i + c, s[6 * i + r] * diagonal[i](r, c) * s[6 * i + c]);
-  for (std::size_t b = 0; b < off.size(); ++b) {
-    const int hi = pattern[2 * b], lo = pattern[2 * b + 1];
-    for (int c = 0; c < 6; ++c)
-      for (int r = 0; r < 6; ++r)
-        triplets_.emplace_back(6 * hi + r, 6 * lo + c, s[6 * hi + r] * off[b](r, c) * s[6 * lo + c]);
-  }
-  Sparse H(6 * m, 6 * m);
-  H.setFromTriplets(triplets_.begin(), triplets_.end());
+  const Sparse H = scaled_lower_blocks(m, diagonal, off, pattern, s, 0.0);
   // A pivot near zero: a direction the stick points do not lock (the bodies need not be at rest).
   pattern.push_back(m);
   if (!factorize(H, pattern, 1e-10, result)) return false;
@@ -250,6 +237,32 @@ bool StickPolish::solve(const std::vector<ContactRow>& rows, const std::vector<i
     if (row.b_responds) dr[i] += projected_jacobian(row, true, i) * y.segment<6>(6 * index_[row.b]);
   }
   return true;
+}
+
+// The lower part of S B S + regularization I for the symmetric 6 x 6-block matrix B of m bodies:
+// diagonal blocks `diagonal` (m), off-diagonal blocks `off` at the body pairs (pattern[2b],
+// pattern[2b + 1]), S = diag(s) (6 m).
+StickPolish::Sparse StickPolish::scaled_lower_blocks(int m, const std::vector<Mat6>& diagonal, const std::vector<Mat6>& off,
+                                                     const std::vector<int>& pattern, const Eigen::VectorXd& s,
+                                                     double regularization) {
+  triplets_.clear();
+  triplets_.reserve(std::size_t(21 * m + 36 * off.size()));
+  for (int i = 0; i < m; ++i)
+    for (int c = 0; c < 6; ++c)
+      for (int r = c; r < 6; ++r) {
+        double value = s[6 * i + r] * diagonal[i](r, c) * s[6 * i + c];
+        if (r == c && regularization != 0.0) value += regularization;
+        triplets_.emplace_back(6 * i + r, 6 * i + c, value);
+      }
+  for (std::size_t b = 0; b < off.size(); ++b) {
+    const int hi = pattern[2 * b], lo = pattern[2 * b + 1];
+    for (int c = 0; c < 6; ++c)
+      for (int r = 0; r < 6; ++r)
+        triplets_.emplace_back(6 * hi + r, 6 * lo + c, s[6 * hi + r] * off[b](r, c) * s[6 * lo + c]);
+  }
+  Sparse H(6 * m, 6 * m);
+  H.setFromTriplets(triplets_.begin(), triplets_.end());
+  return H;
 }
 
 bool StickPolish::factorize(const Sparse& H, const std::vector<int>& pattern, double min_pivot, PolishResult& result) {
@@ -432,20 +445,7 @@ PolishResult StickPolish::rest(std::vector<ContactRow>& rows, std::vector<Vec6>&
       if (ib[i] >= 0) dblock[ib[i]] += Jb[i].transpose() * DJb;
       if (block[i] >= 0) oblock[block[i]] += ia[i] > ib[i] ? Mat6(Ja[i].transpose() * DJb) : Mat6(Jb[i].transpose() * DJa);
     }
-    triplets_.clear();
-    for (int i = 0; i < m; ++i)
-      for (int c = 0; c < 6; ++c)
-        for (int rr = c; rr < 6; ++rr)
-          triplets_.emplace_back(6 * i + rr, 6 * i + c,
-                                 s[6 * i + rr] * dblock[i](rr, c) * s[6 * i + c] + (rr == c ? regularization : 0.0));
-    for (std::size_t q = 0; q < oblock.size(); ++q) {
-      const int hi = pattern[2 * q], lo = pattern[2 * q + 1];
-      for (int c = 0; c < 6; ++c)
-        for (int rr = 0; rr < 6; ++rr)
-          triplets_.emplace_back(6 * hi + rr, 6 * lo + c, s[6 * hi + rr] * oblock[q](rr, c) * s[6 * lo + c]);
-    }
-    Sparse H(6 * m, 6 * m);
-    H.setFromTriplets(triplets_.begin(), triplets_.end());
+    const Sparse H = scaled_lower_blocks(m, dblock, oblock, pattern, s, regularization);
     if (!factorize(H, pattern, 0.0, result)) return result;
     const Eigen::VectorXd step = s.cwiseProduct(solver_->solve(s.cwiseProduct(g)));
     // Armijo backtracking on the (concave) dual; near the solution its increase is below the

@@ -98,6 +98,8 @@ class StickPolish {
              const std::vector<InverseMass>& inv, std::vector<Vec3>& dr, PolishResult& result);
   // Row i of the set's part of u for side a or b, J (free point) or e e^T J (direction_[i] = e).
   Eigen::Matrix<double, 3, 6> projected_jacobian(const ContactRow& row, bool b_side, std::size_t i) const;
+  Sparse scaled_lower_blocks(int m, const std::vector<Eigen::Matrix<double, 6, 6>>& diagonal, const std::vector<Eigen::Matrix<double, 6, 6>>& off,
+                             const std::vector<int>& pattern, const Eigen::VectorXd& s, double regularization);
   bool whole_ = false;           // this polish solves for the set's whole impulses (else their change)
   std::vector<Vec3> direction_;  // per point of the set: its cone line (unit), or 0 (free)
   std::unique_ptr<Solver> solver_;
