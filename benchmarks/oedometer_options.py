@@ -78,16 +78,26 @@ def compress(params, sample, max_strain):
     return time.process_time() - cpu, {k: np.array(v) for k, v in log.items()}
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def add_sample_arguments(ap):
+    """--seed, --cohesion and --sample, shared by the oedometer diagnostics (this script,
+    oedometer_plate_speed.py, oedometer_rigid_failures.py)."""
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--cohesion", type=float, default=1e5)
+    ap.add_argument("--sample", default=None, help="compress the deposited sample of this results file (no deposition)")
+
+
+def sample_of(args, params):
+    """The deposited sample of ``--sample``, or a sample deposited anew for ``params``."""
+    return oedometer.load_sample(args.sample) if args.sample else oedometer.prepare_sample(params)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_sample_arguments(ap)
     ap.add_argument("--strain", type=float, default=0.2)
     ap.add_argument("--only", nargs="+", default=None, choices=list(OPTIONS))
-    ap.add_argument("--sample", default=None, help="compress the deposited sample of this results file (no deposition)")
     args = ap.parse_args(argv)
-    sample = (oedometer.load_sample(args.sample) if args.sample
-              else oedometer.prepare_sample(oedometer.preset("quick", seed=args.seed)))
+    sample = sample_of(args, oedometer.preset("quick", seed=args.seed))
     new = not OUT.exists()
     with OUT.open("a", newline="") as f:
         writer = None

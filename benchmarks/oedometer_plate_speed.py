@@ -36,7 +36,7 @@ import warnings
 import numpy as np
 
 from grainbreak import ConvergenceWarning, oedometer
-from oedometer_options import compression_steps  # (the script's folder is on sys.path)
+from oedometer_options import add_sample_arguments, compression_steps, sample_of  # (the script's folder is on sys.path)
 
 
 def mass_ratio():
@@ -85,11 +85,9 @@ def mass_ratio():
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--cohesion", type=float, default=1e5)
+    add_sample_arguments(ap)
     ap.add_argument("--limit", type=int, default=3000)
     ap.add_argument("--steps", type=int, default=20)
-    ap.add_argument("--sample", default=None)
     ap.add_argument("--only", nargs="+", default=None)
     ap.add_argument("--rigid-fragments", action="store_true")
     ap.add_argument("--mass-ratio", action="store_true")
@@ -98,7 +96,7 @@ def main(argv=None):
         mass_ratio()
         return 0
     params = oedometer.preset("quick", seed=args.seed, cohesion=args.cohesion, rigid_fragments=args.rigid_fragments)
-    sample = oedometer.load_sample(args.sample) if args.sample else oedometer.prepare_sample(params)
+    sample = sample_of(args, params)
     world, info = oedometer._compression_world(params, sample["deposited"])
     plate, area = info["plate"], params.box[0] * params.box[1]
     last = 0.0

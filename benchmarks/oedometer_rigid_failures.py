@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from grainbreak import oedometer
-from oedometer_options import compression_steps  # (the script's folder is on sys.path)
+from oedometer_options import add_sample_arguments, compression_steps, sample_of  # (the script's folder is on sys.path)
 
 RESULTS = Path(__file__).parent / "results" / "intel-xeon-processor-2cpu"
 
@@ -118,16 +118,14 @@ def summary(rows, cpu, limit):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--cohesion", type=float, default=1e5)
+    add_sample_arguments(ap)
     ap.add_argument("--limit", type=int, default=3000)
     ap.add_argument("--strain", type=float, default=0.2)
-    ap.add_argument("--sample", default=None)
     ap.add_argument("--out", default=str(RESULTS / "oedometer_rigid_failures.csv"))
     args = ap.parse_args(argv)
     params = oedometer.preset("quick", seed=args.seed, cohesion=args.cohesion, rigid_fragments=True,
                               max_iterations=args.limit)
-    sample = oedometer.load_sample(args.sample) if args.sample else oedometer.prepare_sample(params)
+    sample = sample_of(args, params)
     print(f"quick preset, c = {args.cohesion:g} Pa, rigid fragments, limit {args.limit}, sample "
           f"{args.sample or f'seed {args.seed}'}; per-step rows: {args.out}", flush=True)
     rows, cpu = run(params, sample, args.strain, args.out)

@@ -133,6 +133,12 @@ def _positive(name, value, allow_none=False):
     return float(value)
 
 
+def _failure_fraction(value):
+    """crush's failure_fraction: None, or a number in (0, 1] (a ValueError otherwise)."""
+    if value is not None and not 0 < _positive("failure_fraction", value) <= 1:
+        raise ValueError(f"failure_fraction must be None or in (0, 1], got {value!r}")
+
+
 def _vector3(name, value, positive=False):
     try:
         v = np.asarray(value, dtype=float).reshape(3)
@@ -253,8 +259,7 @@ def crush(mesh, cohesion, load_rate=None, *, dt=2e-5, density=2700.0, friction=0
     tolerance = DEFAULT_TOLERANCE if tolerance is None else _positive("tolerance", tolerance)
     if breaking not in ("status", "motion"):
         raise ValueError(f"breaking must be 'status' or 'motion', got {breaking!r}")
-    if failure_fraction is not None and not 0 < _positive("failure_fraction", failure_fraction) <= 1:
-        raise ValueError(f"failure_fraction must be None or in (0, 1], got {failure_fraction!r}")
+    _failure_fraction(failure_fraction)
     if isinstance(trace_every, bool) or not isinstance(trace_every, numbers.Integral) or trace_every < 1:
         raise ValueError(f"trace_every must be an integer >= 1, got {trace_every!r}")
     grain_weight = density * mesh.volume * float(np.linalg.norm(g))
@@ -459,8 +464,7 @@ class CrushingStudy:
         _positive("tolerance", self.tolerance, allow_none=True)
         _positive("max_load_factor", self.max_load_factor)
         _positive("young_modulus", self.young_modulus, allow_none=True)
-        if self.failure_fraction is not None and not 0 < _positive("failure_fraction", self.failure_fraction) <= 1:
-            raise ValueError(f"failure_fraction must be None or in (0, 1], got {self.failure_fraction!r}")
+        _failure_fraction(self.failure_fraction)
         if self.breaking not in ("status", "motion"):
             raise ValueError(f"breaking must be 'status' or 'motion', got {self.breaking!r}")
         if self.warm_start not in WARM_STARTS:

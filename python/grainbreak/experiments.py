@@ -43,7 +43,8 @@ CRUSHING_DEFAULTS = {
     "breaking": "status",      # bond breaking rule, "status" (LMGC90's) or "motion" (crushing.crush)
     "failure_fraction": None,  # None: the grain fails at its first split; f in (0, 1]: when its largest
                                # fragment holds less than f of its mass (crushing.crush; scales with size)
-    "row_order_seed": None,    # None: rows solved in order; an integer: shuffled every step (crushing.crush)
+    "row_order_seed": None,    # None: crush's default (crushing.ROW_ORDER_SEED, the same seed for every run);
+                               # an integer: that seed (rows shuffled every step, crushing.crush)
     "rigid_fragments": False,  # True: each intact fragment solved as one rigid body (crushing.crush)
     "seed": 0,                 # grain shape: the same seed gives the same shape, scaled, at every size
 }

@@ -70,6 +70,8 @@ EXPERIMENT = "oedometer"
 #: Compression controls: "strain" (constant plate speed), "stress" (load ramp through the explicit
 #: servo), "stress_implicit" (the same ramp and law, solved inside each step: a plate of finite mass).
 CONTROLS = ("strain", "stress", "stress_implicit")
+#: Subgrain masses in compression: "exact" (each its own) or "equal" (a grain's mean, a conditioning experiment).
+SUBGRAIN_MASSES = ("exact", "equal")
 
 #: Columns of the curves CSV (MODEL.md §7), in order.
 CSV_COLUMNS = ("step", "time", "strain_v", "stress_v_top", "stress_v_bottom", "void_ratio", "bonds_remaining",
@@ -228,7 +230,7 @@ class OedometerParameters:
             raise ValueError(f"oedometer parameter criterion must be 'siconos' or 'velocity', got {self.criterion!r}")
         if not isinstance(self.rigid_fragments, (bool, np.bool_)):
             raise ValueError(f"oedometer parameter rigid_fragments must be True or False, got {self.rigid_fragments!r}")
-        if self.subgrain_mass not in ("exact", "equal"):
+        if self.subgrain_mass not in SUBGRAIN_MASSES:
             raise ValueError(f"oedometer parameter subgrain_mass must be 'exact' or 'equal', got {self.subgrain_mass!r}")
         if self.solver_method not in ("nlgs", "hybrid"):
             raise ValueError(f"oedometer parameter solver_method must be 'nlgs' or 'hybrid', got {self.solver_method!r}")
