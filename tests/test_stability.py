@@ -252,18 +252,77 @@ def _energy_rises(theta, steps, tolerance=1e-12):
     return worst, at
 
 
-@pytest.mark.parametrize("theta", [1.0, pytest.param(0.5, marks=pytest.mark.xfail(strict=True, reason=(
-    "measured: theta = 1/2 (the default) gains up to 1.9e7 eps E_abs (4e-9 E_abs) in one step (step 436, a box "
-    "pivoting on one vertex), 145 rises in 5000 steps at tolerance 1e-12: the Moreau-Jean contact work "
-    "r.(u_i + u_i+1)/2 with u_i = H(q_m,i+1)^T v_i, not zero for a persistent contact on a rotating body "
-    "(matches the rise to 6 %); not the explicit gyroscopic term (a free tumbling box: 1e-16 J per step)")))])
-def test_closed_dissipative_system_energy_never_grows_beyond_round_off(theta):
+def test_closed_dissipative_system_energy_never_grows_beyond_round_off():
     """Round-off, quantitatively: no step raises E = K + V by more than 16 eps E_abs. At theta = 1
     the scheme's balance is E_i+1 - E_i = r.u_i+1 - |v_i+1 - v_i|^2_M / 2 <= 0 exactly (Signorini-
     Coulomb makes r.u_i+1 <= 0), so only round-off and the solver's residual work (tolerance 1e-12:
-    below round-off) remain. 3 000 steps here; benchmarks/stability.py runs 10^5."""
-    worst, at = _energy_rises(theta, 3000)
+    below round-off) remain. 3 000 steps here; benchmarks/stability.py runs 10^5. (theta = 1/2:
+    the next test.)"""
+    worst, at = _energy_rises(1.0, 3000)
     assert worst <= 16.0, f"step {at}: energy rose by {worst:.3g} eps E_abs"
+
+
+def _contact_velocities(world, contacts, x_m, velocities, angular_velocities):
+    """Local velocities u = H(q_m)^T v (#C by 3: normal, tangent1, tangent2) of the step's contact
+    points (World.contacts(): points at q_m) for the body velocities given (#B by 3 each), the
+    lever arms taken from the bodies' centres at q_m (x_m, #B by 3); fixed bodies do not move."""
+    fixed = np.array([world.is_fixed(b) for b in range(world.num_bodies)])
+    a, b, p = contacts["body_a"], contacts["body_b"], contacts["point"]
+
+    def point_velocity(body):
+        moving = velocities[body] + np.cross(angular_velocities[body], p - x_m[body])
+        return np.where(fixed[body][:, None], 0.0, moving)
+
+    basis = np.stack([contacts["normal"], contacts["tangent1"], contacts["tangent2"]], axis=1)
+    return np.einsum("kij,kj->ki", basis, point_velocity(b) - point_velocity(a))
+
+
+def test_theta_one_half_energy_rises_only_by_the_schemes_contact_work():
+    """theta = 1/2 (the default): the same scene's energy does rise above round-off (a box pivoting
+    on one vertex: up to 1.9e7 eps E_abs in one step), and the scheme says by how much. With
+    M (v_i+1 - v_i) = h F + H r, F gravity, q_i+1 - q_i = h (v_i + v_i+1) / 2, hand algebra gives
+    E_i+1 - E_i = r.(u_i + u_i+1) / 2, u = H(q_m)^T v, up to the explicit gyroscopic term and
+    the inertia's turn over the step. Computed here independently (numpy, from World.contacts()
+    and the velocities before and after each step): (1) the law makes the end-of-step work
+    r.u_i+1 <= 0 to round-off; (2) hence every step's rise is at most r.(u_i - u_i+1) / 2 + 16 eps
+    E_abs; (3) every rise above round-off is that contact work r.(u_i + u_i+1) / 2 to 10 % (measured:
+    6.4 %, the rotational terms); the r.u_i / 2 part is not signed for a persistent contact on a
+    rotating body (docs/design.md, Stability stress suite)."""
+    theta, eps = 0.5, np.finfo(float).eps
+    world, bodies = scenes.drop(n_tetrahedra=6, n_boxes=4, seed=11, theta=theta, tolerance=1e-12,
+                                max_iterations=20000)
+    world.set_solver(method="hybrid")
+    h = world.dt
+
+    def energy():
+        kinetic, potential = world.kinetic_energy(bodies), _potential(world, bodies)
+        return kinetic + potential, kinetic + abs(potential)
+
+    previous, _ = energy()
+    rises = 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", grainbreak.ConvergenceWarning)
+        for step in range(3000):
+            x, v, w = world.positions.copy(), world.velocities.copy(), world.angular_velocities.copy()
+            world.step()
+            e, e_abs = energy()
+            rise, round_off = e - previous, 16 * eps * e_abs
+            previous = e
+            c = world.contacts()
+            if not len(c["gap"]):
+                assert rise <= round_off, f"step {step}: free flight rose by {rise:.3g} J"
+                continue
+            x_m = x + (1 - theta) * h * v
+            r = c["impulse"]
+            work_i = float(np.sum(r * _contact_velocities(world, c, x_m, v, w)))
+            work_end = float(np.sum(r * _contact_velocities(world, c, x_m, world.velocities, world.angular_velocities)))
+            assert work_end <= round_off, f"step {step}: r.u_i+1 = {work_end:.3g} J > 0"
+            assert rise <= 0.5 * (work_i - work_end) + round_off, f"step {step}"
+            if rise > round_off:
+                rises += 1
+                contact_work = 0.5 * (work_i + work_end)
+                assert abs(rise - contact_work) <= 0.1 * rise, f"step {step}: rise {rise:.3g} J, r.(u_i + u_i+1)/2 = {contact_work:.3g} J"
+    assert rises > 0  # the scheme's property, measured; were it gone, the round-off test would hold at 1/2 too
 
 
 @pytest.mark.parametrize("method", ["nlgs", "hybrid"])
