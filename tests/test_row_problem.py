@@ -122,6 +122,96 @@ def test_hybrid_world_keeps_a_bonded_grain_intact_at_rest():
     assert world.bonds()["intact"].all()
 
 
+def _rotation(phi):
+    """Rotation matrix of the rotation vector phi (Rodrigues)."""
+    angle = np.linalg.norm(phi)
+    if angle == 0:
+        return np.eye(3)
+    k = phi / angle
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+def _project_on_cone(x, mu):
+    """Projection of the rows of x (#C by 3: normal, tangents) on the cone |x_t| <= mu x_n."""
+    xn, xt = x[:, 0], x[:, 1:]
+    nt = np.linalg.norm(xt, axis=1)
+    out = x.copy()
+    apex = mu * nt <= -xn
+    side = ~(nt <= mu * xn) & ~apex
+    a = (xn + mu * nt) / (1 + mu * mu)
+    out[side, 0] = a[side]
+    out[side, 1:] = (mu * a[side] / nt[side])[:, None] * xt[side]
+    out[apex] = 0.0
+    return out
+
+
+def velocity_residuals(world, before, mu, theta=0.5):
+    """MODEL.md §6's velocity-criterion residual |e~| (m/s) of each contact point of the step just
+    done, recomputed with numpy from World.contacts() (points and gaps at q_m), the end-of-step
+    velocities and ``before`` = (positions, orientations, velocities, angular velocities) at its
+    start: W_nn from the masses and the inertia turned to q_m, u~ = H(q_m)^T v + (max(0, g)/h) e_n,
+    e~ = W_nn r - P_K(W_nn r - (u~ + mu |u~_t| e_n)). Also the sum of the two bodies' point speeds
+    (the round-off floor's scale). Contacts only (no bond points)."""
+    from grainbreak.scenes import rotation_matrix
+
+    x, q, v, w = before
+    h, n = world.dt, world.num_bodies
+    c = world.contacts()
+    fixed = np.array([world.is_fixed(b) for b in range(n)])
+    x_m = x + (1 - theta) * h * v
+    inv_mass, inv_inertia = np.zeros(n), np.zeros((n, 3, 3))
+    for b in np.flatnonzero(~fixed):
+        R = _rotation((1 - theta) * h * w[b]) @ rotation_matrix(q[b])
+        inv_mass[b], inv_inertia[b] = 1 / world.masses[b], R @ np.diag(1 / world.inertia(b)) @ R.T
+    a, b, p, normal = c["body_a"], c["body_b"], c["point"], c["normal"]
+    basis = np.stack([normal, c["tangent1"], c["tangent2"]], axis=1)
+    v1, w1 = world.velocities, world.angular_velocities
+    ub = np.where(fixed[b][:, None], 0.0, v1[b] + np.cross(w1[b], p - x_m[b]))
+    ua = np.where(fixed[a][:, None], 0.0, v1[a] + np.cross(w1[a], p - x_m[a]))
+    u = np.einsum("kij,kj->ki", basis, ub - ua)
+    u[:, 0] += np.maximum(0.0, c["gap"]) / h
+    w_nn = np.zeros(len(a))
+    for side in (a, b):
+        arm_n = np.cross(p - x_m[side], normal)
+        w_nn += np.where(fixed[side], 0.0, inv_mass[side] + np.einsum("ki,kij,kj->k", arm_n, inv_inertia[side], arm_n))
+    r = w_nn[:, None] * c["impulse"]
+    y = r - u
+    y[:, 0] -= mu * np.linalg.norm(u[:, 1:], axis=1)
+    residual = np.linalg.norm(r - _project_on_cone(y, mu), axis=1)
+    speeds = np.linalg.norm(ua, axis=1) + np.linalg.norm(ub, axis=1) + np.maximum(0.0, c["gap"]) / h
+    return residual, speeds
+
+
+def test_hybrid_world_step_meets_the_velocity_criterion_at_every_point():
+    """With criterion="velocity" the hybrid solver stops on MODEL.md §6's velocity criterion, not on
+    Siconos' error: recomputed with numpy, every contact point of the 1 mm - 10 cm pile (24 bodies,
+    masses 1e-8 - 0.05 kg) obeys its law to tolerance x V (V = |g| h, raised to the round-off floor
+    128 eps x its point speeds / tolerance) at each of 1 950 steps. (Stopping on Siconos' error, as
+    it did for either criterion, step 1 947 left a point 2.7e7 tolerance x V off its law: a light
+    body's violated law hidden by the scene-wide scale; docs/design.md.)"""
+    import warnings
+
+    tolerance, eps = 1e-4, np.finfo(float).eps
+    world, _, _ = scenes.size_range_pile(24, criterion="velocity", tolerance=tolerance)
+    world.set_solver(method="hybrid")
+    worst, at = 0.0, -1
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", grainbreak.ConvergenceWarning)
+        for step in range(1950):
+            before = (world.positions.copy(), world.orientations.copy(), world.velocities.copy(),
+                      world.angular_velocities.copy())
+            world.step()
+            if world.solver_stats["contacts"] == 0:
+                continue
+            residual, speeds = velocity_residuals(world, before, mu=0.4)
+            scale = np.maximum(world.solver_stats["velocity_scale"], 128 * eps * speeds / tolerance)
+            if (residual / scale).max() > worst:
+                worst, at = float((residual / scale).max()), step
+    assert world.solver_stats["velocity_scale"] == pytest.approx(9.81 * world.dt)
+    assert worst <= tolerance * (1 + 1e-6), f"step {at}: a point {worst / tolerance:.3g} tolerance x V off its law"
+
+
 def test_set_solver_rejects_an_unknown_method():
     w = grainbreak.World(1e-3)
     with pytest.raises(ValueError, match=r"unknown solver method 'newton'.*'nlgs' or 'hybrid'"):

@@ -347,18 +347,23 @@ def test_pile_of_bodies_from_1_mm_to_10_cm_settles_without_nan(method):
     assert world.kinetic_energy(bodies) < 1e-6 * (v0 - _potential(world, bodies))
 
 
-@pytest.mark.parametrize("method", ["nlgs", "hybrid"])
-@pytest.mark.xfail(strict=True, reason=(
-    "measured: with nlgs a 5 cm box (0.05 kg) landing at 1.3 m/s on a 2.2 mm tetrahedron (1e-5 kg) sinks 23 % of the "
-    "small body's size into it (1000-sweep limit, error 0.1-0.35 over 6 steps); with hybrid a 2.2 mm tetrahedron is "
-    "kicked to 21 m/s over 10 steps that all pass the tolerance and sinks 62 % of its size into a 3 cm box (points "
-    "separating at up to 33 m/s keep impulses of 3e-5 - 1e-4 N s on the 1e-5 kg body: Siconos' error scores that "
-    "complementarity violation in impulse units, against the whole scene's scale); "
-    "hybrid at tolerance 1e-8: 4.4 %"))
+@pytest.mark.parametrize("method", [
+    pytest.param("nlgs", marks=pytest.mark.xfail(strict=True, reason=(
+        "measured (velocity criterion, polish): a 5 cm box (0.05 kg) landing at 1.3 m/s on a 2.2 mm tetrahedron "
+        "(1e-5 kg) sinks 23 % of the small body's size into it at step 1 947: 16 steps reach the 1 000-sweep "
+        "limit (error up to 1.4e3, tolerance 1e-4); with 50 000 sweeps nothing sinks (9e-6) but the steps "
+        "still do not converge: Gauss-Seidel's rate on a heavy-light-fixed chain is ~1 - m/M (M/m = 5 000); "
+        "the hybrid solver is the one for such mass ratios"))),
+    pytest.param("hybrid", marks=pytest.mark.xfail(strict=True, reason=(
+        "measured (velocity criterion, every step converged, every point on its law to tolerance x V): 4.3 % at "
+        "step 2 512, a detection matter: a 2.7 mm tetrahedron spinning at 790 rad/s over an edge of a 3.7 cm one "
+        "has a one-point closest-feature contact (normal not a face normal, turning with it), and another of its "
+        "features is 0.118 mm deep one step later (MODEL.md §3: one manifold, one normal per pair); dt 5e-5: 1.9 %")))])
 def test_pile_of_bodies_from_1_mm_to_10_cm_has_no_deep_penetration(method):
-    """The same pile: no contact ever deeper than 1 % of the smaller body's size (tetrahedron edge
-    or box length), at every step of the 0.5 s."""
-    world, bodies, sizes = scenes.size_range_pile(24)
+    """The same pile, velocity criterion (tolerance x |g| h bounds each point's velocity error;
+    the stick polish with NLGS): no contact ever deeper than 1 % of the smaller body's size
+    (tetrahedron edge or box length), at every step of the 0.5 s."""
+    world, bodies, sizes = scenes.size_range_pile(24, criterion="velocity", polish=method == "nlgs")
     world.set_solver(method=method)
     size = np.full(world.num_bodies, np.inf)
     size[bodies] = sizes

@@ -119,10 +119,15 @@ NlgsResult solve_rows_hybrid(std::vector<ContactRow>& rows, std::vector<Vec6>& v
   const std::vector<Vec6> free = v;
   double tolerance = settings.tolerance;
   NlgsResult result;
-  // The World's error normalises bond points by their physical r and q, which can be smaller than
-  // the shifted ones: a step the given-problem error passes may be above the tolerance for the
-  // World; then it is polished once more, to a tolerance tightened by the ratio of the two.
-  for (int attempt = 0; attempt < 2; ++attempt) {
+  // The World's error (its criterion's) may be above the tolerance where the given-problem error
+  // (Siconos', over the whole problem) passes: Siconos' normalises bond points by their shifted r
+  // and q, the World by the physical ones; and the velocity criterion scores every point alone,
+  // where the scene-wide scale hides a light body's violated law (issue 11 §4: a 1e-5 kg
+  // tetrahedron kept 1e-4 N s at points separating at 33 m/s, and sank 62 % of its size into a
+  // box). Then the step is polished again, to a tolerance tightened by the ratio of the two
+  // errors, at most max_attempts times (each from the last iterate: Newton's quadratic steps).
+  constexpr int max_attempts = 4;
+  for (int attempt = 0; attempt < max_attempts; ++attempt) {
     // At least one sweep, as the World's NLGS: a warm start whose error is below the tolerance
     // can still be far from the law at the contacts of light bodies, which the scene-wide
     // normalisation hides (issue 11: the 1 mm - 10 cm pile gained energy on 0-sweep steps).
@@ -146,7 +151,10 @@ NlgsResult solve_rows_hybrid(std::vector<ContactRow>& rows, std::vector<Vec6>& v
       apply_impulse(row, row.r, inv, v);
     }
     result.iterations += info.iterations + info.newton_iterations;
-    result.error = nlgs_error(rows, v, settings.tolerance, &result.scale);
+    result.error = settings.criterion == StopCriterion::velocity
+                       ? velocity_error(rows, v, settings.velocity_scale, settings.tolerance, &result.scale,
+                                        &result.worst_row)
+                       : nlgs_error(rows, v, settings.tolerance, &result.scale);
     result.converged = result.error <= settings.tolerance;
     if (result.converged || !info.converged || !(info.error > 0)) break;
     tolerance *= 0.5 * info.error / result.error;

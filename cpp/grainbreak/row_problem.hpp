@@ -20,7 +20,7 @@ FrictionProblemData row_problem(const std::vector<ContactRow>& rows, const std::
 
 // The hybrid NLGS + Newton solver (newton_solver.hpp) on a World step: same contract as
 // solve_nlgs (nlgs.hpp): rows warm-started, velocities in free and out at the end of the step,
-// statuses set from the final impulses, error as nlgs_error.
+// statuses set from the final impulses, error as the settings' criterion (nlgs_error or velocity_error).
 NlgsResult solve_rows_hybrid(std::vector<ContactRow>& rows, std::vector<Vec6>& velocities,
                              const std::vector<InverseMass>& inverse_masses, const NlgsSettings& settings);
 
