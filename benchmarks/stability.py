@@ -20,7 +20,8 @@ The long versions of tests/test_stability.py, on the scene builders of grainbrea
 - energy: the closed drop scene over 10^5 steps of 1e-5 s (its whole fall and settling) at
   theta = 1 and 1/2 (tolerance 1e-12, hybrid):
   the largest one-step rise of K + V in eps E_abs (round-off: <= 16);
-- pile: bodies from 1 mm to 10 cm, nlgs and hybrid: settled, deepest penetration / smaller size.
+- pile: bodies from 1 mm to 10 cm, nlgs and hybrid, Siconos' criterion and the velocity one (NLGS
+  with the stick polish): settled, deepest penetration / smaller size.
 
 Every row (case, variant, steps, measure, value, target, passed, sweeps per step, unconverged
 steps, CPU seconds) is printed and appended to benchmarks/results/<machine>/stability.csv as
@@ -199,8 +200,11 @@ def case_energy(scale):
 
 def case_pile(scale):
     rows = []
-    for n, method in [(24, "nlgs"), (24, "hybrid"), (96, "nlgs")]:
-        world, bodies, sizes = scenes.size_range_pile(n)
+    for n, method, criterion in [(24, "nlgs", "siconos"), (24, "hybrid", "siconos"), (96, "nlgs", "siconos"),
+                                 (24, "nlgs", "velocity"), (24, "hybrid", "velocity")]:
+        # The velocity criterion with the stick polish for NLGS (the hybrid has none).
+        polish = criterion == "velocity" and method == "nlgs"
+        world, bodies, sizes = scenes.size_range_pile(n, criterion=criterion, polish=polish)
         world.set_solver(method=method)
         size = np.full(world.num_bodies, np.inf)
         size[bodies] = sizes
@@ -212,7 +216,7 @@ def case_pile(scale):
                 worst = max(worst, float((-c["gap"] / np.minimum(size[c["body_a"]], size[c["body_b"]])).max()))
         x = world.positions[bodies]
         released = v0 - potential(world, bodies)
-        variant = f"{n} bodies 1 mm - 10 cm, {method}"
+        variant = f"{n} bodies 1 mm - 10 cm, {method}, {criterion}" + (" + polish" if polish else "")
         rows += [run.row("size-range pile", variant, "finite (1 = yes)", float(np.isfinite(x).all()), 1.0,
                          bool(np.isfinite(x).all())),
                  run.row("size-range pile", variant, "K_end / released potential", world.kinetic_energy(bodies) / released,

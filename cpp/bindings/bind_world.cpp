@@ -179,7 +179,7 @@ void bind_world(py::module_& m) {
           py::arg("method") = py::none(), py::arg("polish") = py::none(),
           "Replaces the given solver settings (tolerance, max_iterations, criterion 'velocity' or "
           "'siconos', method 'nlgs' (sweeps) or 'hybrid' (NLGS, then semismooth Newton when NLGS "
-          "stalls; max_iterations bounds both together; it stops on the Siconos error), polish True or "
+          "stalls; max_iterations bounds both together; it stops on the same criterion), polish True or "
           "False (the stick polish, see World)); the others stay.")
       .def(
           "local_problem",

@@ -96,7 +96,7 @@ class World:
         """
     def set_solver(self, tolerance: typing.SupportsFloat | typing.SupportsIndex | None = None, max_iterations: typing.SupportsInt | typing.SupportsIndex | None = None, criterion: typing.Any = None, method: typing.Any = None, polish: typing.Any = None) -> None:
         """
-        Replaces the given solver settings (tolerance, max_iterations, criterion 'velocity' or 'siconos', method 'nlgs' (sweeps) or 'hybrid' (NLGS, then semismooth Newton when NLGS stalls; max_iterations bounds both together; it stops on the Siconos error), polish True or False (the stick polish, see World)); the others stay.
+        Replaces the given solver settings (tolerance, max_iterations, criterion 'velocity' or 'siconos', method 'nlgs' (sweeps) or 'hybrid' (NLGS, then semismooth Newton when NLGS stalls; max_iterations bounds both together; it stops on the same criterion), polish True or False (the stick polish, see World)); the others stay.
         """
     def local_problem(self) -> dict:
         """
