@@ -357,8 +357,8 @@ def test_pile_of_bodies_from_1_mm_to_10_cm_settles_without_nan(method):
     pytest.param("hybrid", marks=pytest.mark.xfail(strict=True, reason=(
         "measured (velocity criterion, every step converged, every point on its law to tolerance x V): 4.3 % at "
         "step 2 512, a detection matter: a 2.7 mm tetrahedron spinning at 790 rad/s over an edge of a 3.7 cm one "
-        "has a one-point closest-feature contact (normal not a face normal, turning with it), and another of its "
-        "features is 0.118 mm deep one step later (MODEL.md §3: one manifold, one normal per pair); dt 5e-5: 1.9 %")))])
+        "has a one-point edge-edge contact (MODEL.md §3); its edge's ends, 0.155 and 0.207 mm away at q_m (within "
+        "the alert distance, 0.338 mm), are not in it, and one is 0.118 mm deep one step later; dt 5e-5: 1.9 %")))])
 def test_pile_of_bodies_from_1_mm_to_10_cm_has_no_deep_penetration(method):
     """The same pile, velocity criterion (tolerance x |g| h bounds each point's velocity error;
     the stick polish with NLGS): no contact ever deeper than 1 % of the smaller body's size
