@@ -19,7 +19,8 @@ The long versions of tests/test_stability.py, on the scene builders of grainbrea
   1e-4 and 1e-6: same breaking decisions, and the step against the hand value;
 - energy: the closed drop scene over 10^5 steps of 1e-5 s (its whole fall and settling) at
   theta = 1 and 1/2 (tolerance 1e-12, hybrid):
-  the largest one-step rise of K + V in eps E_abs (round-off: <= 16);
+  the largest one-step rise of K + V in eps E_abs (round-off: <= 16 at theta = 1; reported at 1/2,
+  where the scheme's contact work r.(u_i + u_i+1)/2 can be positive: docs/design.md);
 - pile: bodies from 1 mm to 10 cm, nlgs and hybrid, Siconos' criterion and the velocity one (NLGS
   with the stick polish): settled, deepest penetration / smaller size.
 
@@ -192,7 +193,11 @@ def case_energy(scale):
                 worst = max(worst, (e - previous) / (eps * e_abs))
             previous, e0 = e, e if e0 is None else e0
         variant = f"theta {theta:g}, dt 1e-5, tolerance 1e-12, hybrid"
-        rows += [run.row("closed drop scene, energy", variant, "largest one-step rise of K + V (eps E_abs)", worst, 16.0),
+        # Round-off is the target at theta = 1; theta = 1/2's rises are the scheme's contact work
+        # r.(u_i + u_i+1)/2 (docs/design.md; tests/test_stability.py checks them against it): reported.
+        target = 16.0 if theta == 1.0 else float("nan")
+        rows += [run.row("closed drop scene, energy", variant, "largest one-step rise of K + V (eps E_abs)", worst, target,
+                         None if theta == 1.0 else True),
                  run.row("closed drop scene, energy", variant, "steps where K + V rose", float(rises), float("nan"), True),
                  run.row("closed drop scene, energy", variant, "E_end / E(step 1)", e / e0, float("nan"), True)]
     return rows
