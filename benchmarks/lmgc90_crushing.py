@@ -148,6 +148,79 @@ def outward_faces(v):
     return np.array(faces, int) + 1
 
 
+def lmgc90_subgrain(pre, model, material, vertices, color, overlap=BOND_OVERLAP):
+    """A tetrahedron (4 by 3 vertices, m) as an LMGC90 rigid POLYR body, grown by ``overlap`` (m)."""
+    v = grown(vertices, overlap) if overlap > 0 else np.array(vertices, float)
+    return pre.rigidPolyhedron(model, material, color=color, generation_type="full", vertices=v,
+                               faces=outward_faces(v))
+
+
+def lmgc90_box(pre, model, material, center, half, color):
+    """An 8-vertex POLYR box of half extents ``half`` (3, m) centred on ``center`` (3, m)."""
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
+    return pre.rigidPolyhedron(model, material, color=color, generation_type="full",
+                               vertices=corners * np.asarray(half, float) + np.asarray(center, float), faces=BOX_FACES)
+
+
+def lmgc90_start(chipy, dt, topology_angle=None):
+    """LMGC90's start-up for the DATBOX written in the working directory (its example scripts' order):
+    Cundall's common-plane detection (100 iterations), theta = 0.5, time step ``dt`` (s).
+    topology_angle (degrees): faces of a POLYR whose normals differ by less are merged into one
+    (LMGC90's default 5; a sliver tetrahedron then loses a face and LoadTactors crashes)."""
+    chipy.Initialize()
+    chipy.checkDirectories()
+    chipy.utilities_DisableLogMes()
+    if topology_angle is not None:
+        chipy.POLYR_TopologyAngle(topology_angle)
+    chipy.PRPRx_LowSizeArrayPolyr(40)
+    chipy.PRPRx_UseCpCundallDetection(100)
+    chipy.SetDimension(3, 0)
+    chipy.TimeEvolution_SetTimeStep(dt)
+    chipy.Integrator_InitTheta(0.5)
+    chipy.ReadDatbox(deformable=False)
+    chipy.ComputeMass()
+
+
+def lmgc90_step(chipy, nlgs, external=None):
+    """One step of LMGC90's example time loop, the NLGS loop spelled out (ExPrep / ExIter /
+    AfterIterCheck / ExPost, as ExSolver does) to count the sweeps. ``external()``, if given, runs
+    between ComputeFext and ComputeBulk (to add loads). Returns (sweeps, converged)."""
+    chipy.IncrementStep()
+    chipy.ComputeFext()
+    if external is not None:
+        external()
+    chipy.ComputeBulk()
+    chipy.ComputeFreeVelocity()
+    chipy.SelectProxTactors()
+    chipy.RecupRloc(5e-2)
+    chipy.nlgs_3D_SetCheckType(nlgs["norm"], nlgs["tolerance"], nlgs["relaxation"])
+    chipy.nlgs_3D_ExPrep(nlgs["storage"])
+    sweeps, converged = 0, False
+    for _ in range(nlgs["checks"]):
+        chipy.nlgs_3D_ExIter(nlgs["sweeps_per_check"])
+        sweeps += nlgs["sweeps_per_check"]
+        check = chipy.nlgs_3D_AfterIterCheck()  # 0 converged, 1 not yet, -1 diverged
+        if check != 1:
+            converged = check == 0
+            break
+    chipy.nlgs_3D_ExPost()
+    chipy.UpdateTactBehav()
+    chipy.StockRloc()
+    chipy.ComputeDof()
+    chipy.UpdateStep()
+    return sweeps, converged
+
+
+def lmgc90_intact(chipy, bonds):
+    """The PRPRx interactions of the last step with status Mstck (cohesive, intact) between the body
+    pairs of ``bonds`` (a set of sorted 1-based pairs): a list of pairs, one per intact bond point."""
+    mstck = chipy.parameters_getContactStatusId("Mstck")
+    idata = chipy.inter_handler_3D_getAllIdata(chipy.PRPRx_ID)
+    idata = np.zeros((0, 13), int) if idata.size == 0 else idata
+    intact = [(int(min(r[2], r[3])), int(max(r[2], r[3]))) for r in idata if r[11] == mstck]
+    return [ab for ab in intact if ab in bonds]
+
+
 def run_lmgc90(grain, cohesion, *, tolerance=None, overlap=BOND_OVERLAP, max_steps=None, workdir=None, trace=0,
                plates="polyr"):
     """One LMGC90 crush of saved grain `grain` at `cohesion` (Pa). Returns a dict (one JSON line)."""
@@ -176,17 +249,13 @@ def run_lmgc90(grain, cohesion, *, tolerance=None, overlap=BOND_OVERLAP, max_ste
         mod = pre.model(name="rigid", physics="MECAx", element="Rxx3D", dimension=3)
         mods.addModel(mod)
         for t in T:
-            v = grown(P[t], overlap) if overlap > 0 else P[t].copy()
-            bodies.addAvatar(pre.rigidPolyhedron(mod, grain_mat, color="GRAIx", generation_type="full",
-                                                 vertices=v, faces=outward_faces(v)))
+            bodies.addAvatar(lmgc90_subgrain(pre, mod, grain_mat, P[t], "GRAIx", overlap))
 
         def plate(zc):
             if plates == "planx":
                 return pre.rigidPlan(axe1=half[0], axe2=half[1], axe3=half[2], center=[cx, cy, zc], model=mod,
                                      material=plate_mat, color="PLATx")
-            corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
-            return pre.rigidPolyhedron(mod, plate_mat, color="PLATx", generation_type="full",
-                                       vertices=corners * half + [cx, cy, zc], faces=BOX_FACES)
+            return lmgc90_box(pre, mod, plate_mat, [cx, cy, zc], half, "PLATx")
 
         lower, upper = plate(lo[2] - half[2]), plate(hi[2] + half[2])
         lower.imposeDrivenDof(component=[1, 2, 3, 4, 5, 6], dofty="vlocy")
@@ -206,18 +275,8 @@ def run_lmgc90(grain, cohesion, *, tolerance=None, overlap=BOND_OVERLAP, max_ste
                              antagoniste="PLANx" if plates == "planx" else "POLYR", colorAntagoniste="PLATx", behav=fric, alert=alert)
         pre.writeDatbox(3, mats, mods, bodies, tacts, svs, gravy=[0.0, 0.0, -GRAVITY])
 
-        chipy.Initialize()
-        chipy.checkDirectories()
-        chipy.utilities_DisableLogMes()
-        chipy.PRPRx_LowSizeArrayPolyr(40)
-        chipy.PRPRx_UseCpCundallDetection(100)
-        chipy.SetDimension(3, 0)
-        chipy.TimeEvolution_SetTimeStep(DT)
-        chipy.Integrator_InitTheta(0.5)
-        chipy.ReadDatbox(deformable=False)
-        chipy.ComputeMass()
+        lmgc90_start(chipy, DT)
         plate_weight = chipy.RBDY3_GetMass(i_upper) * GRAVITY
-        mstck = chipy.parameters_getContactStatusId("Mstck")
         bonds = face_pairs(T)
 
         cpu0, wall0 = time.process_time(), time.perf_counter()
@@ -227,44 +286,21 @@ def run_lmgc90(grain, cohesion, *, tolerance=None, overlap=BOND_OVERLAP, max_ste
         k = 0
         for k in range(1, steps_cap + 1):
             load = p["load_rate"] * k * DT
-            chipy.IncrementStep()
-            chipy.ComputeFext()
-            chipy.RBDY3_PutBodyVector("Fext_", i_upper, np.array([0.0, 0.0, plate_weight - load, 0.0, 0.0, 0.0]))
-            chipy.ComputeBulk()
-            chipy.ComputeFreeVelocity()
-            chipy.SelectProxTactors()
-            chipy.RecupRloc(5e-2)
-            # ExSolver spelled out, to count the sweeps
-            chipy.nlgs_3D_SetCheckType(nlgs["norm"], nlgs["tolerance"], nlgs["relaxation"])
-            chipy.nlgs_3D_ExPrep(nlgs["storage"])
-            converged = False
-            for _ in range(nlgs["checks"]):
-                chipy.nlgs_3D_ExIter(nlgs["sweeps_per_check"])
-                sweeps += nlgs["sweeps_per_check"]
-                check = chipy.nlgs_3D_AfterIterCheck()  # 0 converged, 1 not yet, -1 diverged
-                if check != 1:
-                    converged = check == 0
-                    break
-            chipy.nlgs_3D_ExPost()
+            step_sweeps, converged = lmgc90_step(chipy, nlgs, lambda: chipy.RBDY3_PutBodyVector(
+                "Fext_", i_upper, np.array([0.0, 0.0, plate_weight - load, 0.0, 0.0, 0.0])))
+            sweeps += step_sweeps
             unconverged += not converged
-            chipy.UpdateTactBehav()
-            chipy.StockRloc()
-            chipy.ComputeDof()
-            chipy.UpdateStep()
             reaction = float(chipy.RBDY3_GetBodyVector("Reac_", i_upper)[2])
             if not math.isfinite(reaction):
                 raise FloatingPointError(f"LMGC90: non-finite reaction on the upper plate at step {k}")
             peak = max(peak, reaction)
-            idata = chipy.inter_handler_3D_getAllIdata(chipy.PRPRx_ID)
-            idata = np.zeros((0, 13), int) if idata.size == 0 else idata
-            intact = [(int(min(r[2], r[3])), int(max(r[2], r[3]))) for r in idata if r[11] == mstck]
-            intact = [ab for ab in intact if ab in bonds]
+            intact = lmgc90_intact(chipy, bonds)
             if bond_points0 is None:
                 bond_points0 = len(intact)
             if trace and k % trace == 0:
                 vmax = max(np.abs(chipy.RBDY3_GetBodyVector("V____", b)).max() for b in range(1, n + 3))
                 print(f"step {k} load {load:.4g} reaction {reaction:.4g} intact {len(intact)}/{bond_points0} "
-                      f"contacts {len(idata)} vmax {vmax:.3g} converged {converged}", file=sys.stderr, flush=True)
+                      f"contacts {chipy.inter_handler_3D_getNb(chipy.PRPRx_ID)} vmax {vmax:.3g} converged {converged}", file=sys.stderr, flush=True)
             if len(intact) < bond_points0 and fragments(n, set(intact)) >= 2:
                 split_step, applied = k, load
                 break
