@@ -41,10 +41,15 @@ grain. Friction 0.5 between subgrains and with the floor and the plate, 0 with t
 Commands (the first writes the sample; the LMGC90 runs take its own Python)::
 
     .venv/bin/python benchmarks/lmgc90_oedometer.py sample --results out/oedometer/oedometer_quick_c1e+05.h5
-    PYTHONPATH=/work/lmgc90/build nice /usr/bin/python3 benchmarks/lmgc90_oedometer.py lmgc90 --steps 400
-    nice .venv/bin/python benchmarks/lmgc90_oedometer.py grainbreak --steps 400 --setting preset
-    nice .venv/bin/python benchmarks/lmgc90_oedometer.py grainbreak --steps 400 --setting velocity_polish
+    PYTHONPATH=/work/lmgc90/build nice /usr/bin/python3 benchmarks/lmgc90_oedometer.py lmgc90 --steps 300 --checks 20
+    PYTHONPATH=/work/lmgc90/build nice /usr/bin/python3 benchmarks/lmgc90_oedometer.py lmgc90 --steps 50 --checks 100
+    nice .venv/bin/python benchmarks/lmgc90_oedometer.py grainbreak --steps 300 --setting preset
+    nice .venv/bin/python benchmarks/lmgc90_oedometer.py grainbreak --steps 300 --setting velocity_polish
+    nice .venv/bin/python benchmarks/lmgc90_oedometer.py grainbreak --steps 300 --setting limit5000
+    nice .venv/bin/python benchmarks/lmgc90_oedometer.py grainbreak --steps 600 --dt-factor 0.5 --setting preset
     .venv/bin/python benchmarks/lmgc90_oedometer.py report
+
+(LMGC90: about 4 CPU s per loaded step at 1 000 sweeps, 14 at 5 000, here.)
 
 Each run writes ``lmgc90_oedometer_<run>.csv`` (one row per step, written as it goes; STEP_COLUMNS);
 ``report`` writes ``lmgc90_oedometer.csv`` (one row per run) and ``lmgc90_oedometer.png``.
@@ -55,11 +60,15 @@ import json
 import math
 import os
 import pathlib
+import shutil
 import sys
 import tempfile
 import time
 
-import numpy as np
+# Unbuffered Fortran output, so that _quad_norms reads what LMGC90 prints: set before numpy, whose
+# OpenBLAS loads libgfortran (which reads it once, when loaded).
+os.environ.setdefault("GFORTRAN_UNBUFFERED_PRECONNECTED", "y")
+import numpy as np  # noqa: E402
 
 HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
@@ -188,8 +197,7 @@ def _quad_norms(chipy):
 def _lmgc90_bond_speed(chipy, bonds, mstck, n):
     """The largest relative velocity (m/s) of the two bodies at an intact bond point (Mstck between
     face-sharing subgrains) after the step, from the bodies' velocities (RBDY3 V____: translation in
-    the global frame, rotation in the body's inertia frame IF___, whose columns are its axes in the
-    global frame, as PRPRx uses it)."""
+    the global frame, rotation in the body's inertia frame)."""
     idata = chipy.inter_handler_3D_getAllIdata(chipy.PRPRx_ID)
     if idata.size == 0:
         return 0.0
@@ -201,7 +209,9 @@ def _lmgc90_bond_speed(chipy, bonds, mstck, n):
     x = np.array([chipy.RBDY3_GetBodyVector("Coor_", i)[:3] for i in range(1, n + 1)])
     v = np.array([chipy.RBDY3_GetBodyVector("V____", i) for i in range(1, n + 1)])
     frames = [chipy.RBDY3_GetBodyMatrix("IF___", i) for i in range(1, n + 1)]
-    w = np.array([f @ vi[3:] for f, vi in zip(frames, v)])
+    # the array IF___ returns maps global to body coordinates (checked: Coor_ + IF___^T x vertex_ref
+    # is POLYR_GetVertex to round-off), so the body-to-global rotation is its transpose
+    w = np.array([f.T @ vi[3:] for f, vi in zip(frames, v)])
     p, a, b = rdata[keep, :3], idata[keep, 2] - 1, idata[keep, 3] - 1
     ua = v[a, :3] + np.cross(w[a], p - x[a])
     ub = v[b, :3] + np.cross(w[b], p - x[b])
@@ -219,7 +229,6 @@ def _plan(pre, model, material, k, centre, half, color):
         body.rotate(description="axis", alpha=angle, axis=list(axis), center=[0.0, 0.0, 0.0])
     body.translate(dx=float(centre[0]), dy=float(centre[1]), dz=float(centre[2]))
     return body
-
 
 
 def run_lmgc90(steps, dt_factor=1.0, tolerance=1e-4, checks=100, sample=SAMPLE, only=None, boxes_too=True,
@@ -319,6 +328,7 @@ def run_lmgc90(steps, dt_factor=1.0, tolerance=1e-4, checks=100, sample=SAMPLE, 
     finally:
         log.close()
         os.chdir(cwd)
+        shutil.rmtree(workdir, ignore_errors=True)
     return log.path
 
 
@@ -395,31 +405,42 @@ def read_run(path):
     return meta, data
 
 
-SUMMARY_COLUMNS = ("run", "code", "dt", "settings", "steps", "strain_end", "loaded_steps", "loaded_converged",
-                   "loaded_sweeps_median", "loaded_sweeps_mean", "loaded_sweeps_max", "stress_kpa_end",
-                   "bonds_pct_end", "bond_speed_loaded_median_over_v", "cpu_ms_per_step_median",
-                   "cpu_ms_per_loaded_step_median")
+SUMMARY_COLUMNS = ("run", "code", "dt", "settings", "steps", "strain_end", "converged_steps", "sweeps_mean",
+                   "loaded_steps", "loaded_converged", "loaded_sweeps_median", "loaded_sweeps_mean", "loaded_sweeps_max",
+                   "loaded_error_median", "stress_kpa_max", "stress_kpa_end", "bonds_pct_end",
+                   "bond_speed_loaded_median_over_v", "cpu_ms_per_step_median", "cpu_ms_per_loaded_step_median",
+                   "cpu_s_total")
 
 
 def summarise(path):
+    """One row of SUMMARY_COLUMNS for a run's CSV (loaded: sigma_v top > LOADED; end: median of the
+    last 25 steps)."""
     meta, d = read_run(path)
     loaded = d["stress_v_top"] > LOADED
     tail = slice(-25, None)
     v = meta["plate_speed"]
     settings = {k: meta[k] for k in meta if k not in ("code", "dt", "plate_speed", "control")}
+
+    def over_loaded(values, how, digits=4):
+        x = values[loaded]
+        x = x[np.isfinite(x)]
+        return round(float(how(x)), digits) if len(x) else math.nan
+
     return dict(run=path.stem.replace("lmgc90_oedometer_", ""), code=meta["code"], dt=meta["dt"],
                 settings=json.dumps(settings), steps=len(d["step"]), strain_end=round(float(d["strain_v"][-1]), 4),
+                converged_steps=int(d["converged"].sum()), sweeps_mean=round(float(d["sweeps"].mean()), 1),
                 loaded_steps=int(loaded.sum()), loaded_converged=int(d["converged"][loaded].sum()),
-                loaded_sweeps_median=float(np.median(d["sweeps"][loaded])) if loaded.any() else math.nan,
-                loaded_sweeps_mean=round(float(d["sweeps"][loaded].mean()), 1) if loaded.any() else math.nan,
-                loaded_sweeps_max=int(d["sweeps"][loaded].max()) if loaded.any() else 0,
+                loaded_sweeps_median=over_loaded(d["sweeps"], np.median, 1),
+                loaded_sweeps_mean=over_loaded(d["sweeps"], np.mean, 1),
+                loaded_sweeps_max=over_loaded(d["sweeps"], np.max, 0),
+                loaded_error_median=over_loaded(d["error"], np.median, 8),
+                stress_kpa_max=round(float(d["stress_v_top"].max()) / 1e3, 3),
                 stress_kpa_end=round(float(np.median(d["stress_v_top"][tail])) / 1e3, 3),
                 bonds_pct_end=round(100 * float(d["bonds_remaining"][-1]), 2),
-                bond_speed_loaded_median_over_v=float(np.median(d["bond_speed_max"][loaded])) / v if loaded.any()
-                else math.nan,
+                bond_speed_loaded_median_over_v=over_loaded(d["bond_speed_max"] / v, np.median, 4),
                 cpu_ms_per_step_median=round(1e3 * float(np.median(d["cpu_s"])), 2),
-                cpu_ms_per_loaded_step_median=round(1e3 * float(np.median(d["cpu_s"][loaded])), 2) if loaded.any()
-                else math.nan)
+                cpu_ms_per_loaded_step_median=over_loaded(d["cpu_s"] * 1e3, np.median, 2),
+                cpu_s_total=round(float(d["cpu_s"].sum()), 1))
 
 
 def report(out=OUT):
@@ -438,25 +459,31 @@ def report(out=OUT):
         w.writerows(rows)
     for r in rows:
         print(", ".join(f"{k} {r[k]}" for k in SUMMARY_COLUMNS if k != "settings"))
-    fig, ax = plt.subplots(1, 3, figsize=(15, 4.5))
+    fig, axes = plt.subplots(2, 2, figsize=(12, 8.5))
+    ax = axes.ravel()
     for p in paths:
         meta, d = read_run(p)
         label = p.stem.replace("lmgc90_oedometer_", "")
         ls = "-" if meta["code"] == "lmgc90" else "--"
-        line, = ax[0].plot(d["strain_v"], running_median(d["stress_v_top"], 11) / 1e3, ls, lw=1, label=label)
-        ax[1].plot(d["strain_v"], 100 * d["bonds_remaining"], ls, lw=1, color=line.get_color())
-        ax[2].plot(d["strain_v"], d["sweeps"], ".", ms=2, color=line.get_color())
-        bad = d["converged"] == 0
-        ax[2].plot(d["strain_v"][bad], d["sweeps"][bad], "x", ms=3, color=line.get_color())
-    ax[0].set_yscale("symlog", linthresh=1.0)
-    ax[0].set_ylabel("sigma_v top (kPa, running median of 11 steps)")
-    ax[1].set_ylabel("remaining bond points (%)")
-    ax[2].set_ylabel("sweeps per step (x: not converged)")
+        line, = ax[0].plot(d["strain_v"], d["stress_v_top"] / 1e3, ls, lw=0.8, label=label)
+        colour = line.get_color()
+        ax[1].plot(d["strain_v"], 100 * d["bonds_remaining"], ls, lw=1, color=colour)
+        ok = d["converged"] == 1
+        ax[2].plot(d["strain_v"][ok], d["sweeps"][ok], "o", ms=2.5, color=colour)
+        ax[2].plot(d["strain_v"][~ok], d["sweeps"][~ok], "x", ms=3, color=colour)
+        ax[3].plot(d["strain_v"], d["bond_speed_max"] / meta["plate_speed"], ls, lw=0.8, color=colour)
+    ax[0].set_yscale("symlog", linthresh=0.1)
+    ax[0].set_ylabel("sigma_v top (kPa, raw per step)")
+    ax[1].set_ylabel("remaining bond points (% of step 1's)")
+    ax[2].set_ylabel("sweeps per step (o converged, x at the cap)")
     ax[2].set_yscale("log")
+    ax[3].set_ylabel("largest speed at an intact bond point / plate speed")
+    ax[3].set_yscale("log")
     for a in ax:
         a.set_xlabel("strain_v")
     ax[0].legend(fontsize=7)
-    ax[0].set_title("quick sample, strain control, same sample in both codes", fontsize=9)
+    fig.suptitle("quick sample (24 grains, 372 subgrains), strain control at 0.02 m/s, c = 1e5 Pa: "
+                 "LMGC90 (solid) and grainbreak (dashed)", fontsize=10)
     fig.tight_layout()
     fig.savefig(out / "lmgc90_oedometer.png", dpi=110)
     print(f"wrote {out / 'lmgc90_oedometer.csv'} and {out / 'lmgc90_oedometer.png'}")
