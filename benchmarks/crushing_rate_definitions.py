@@ -17,6 +17,11 @@ definitions of the breakage force:
 
   nice .venv/bin/python benchmarks/crushing_rate_definitions.py --meshes out/paper15_s4/results.h5 \\
       --out out/rate_definitions --workers 2 [--cohesions 1e5,1e7] [--csv crushing_rate_definitions.csv]
+      [--grains 5] [--seed-spread] [bond_impulses="'least_norm'"]
+  (--grains N: the first N meshes only; --seed-spread: a third study, <out>/seed/, at the rate with
+  the row-order seeds of seed + 1, and per definition the median over grains of
+  |F(seed + 1) / F(seed) - 1|, rows "<definition>_seed": the spread that re-drawing NLGS's row
+  order gives; --failure-fraction 1: the runs stop at the first split)
   (--analyse: only read the two results.h5 of --out again; overrides name=value: CrushingStudy fields
   of both studies, e.g. shuffle_rows=False)
 
@@ -102,6 +107,9 @@ def main(argv=None):
     parser.add_argument("--workers", type=int, default=None)
     parser.add_argument("--csv", help="write the comparison here (default <out>/rate_definitions.csv)")
     parser.add_argument("--analyse", action="store_true", help="only analyse the results already in --out")
+    parser.add_argument("--grains", type=int, default=None, help="crush the first N grains only")
+    parser.add_argument("--seed-spread", action="store_true",
+                        help="also run the rate study with seed + 1 (<out>/seed/) and compare it with the rate's")
     args = parser.parse_args(argv)
     overrides = {}
     for item in args.overrides:
@@ -114,7 +122,11 @@ def main(argv=None):
     out = Path(args.out)
     if not args.analyse:
         grains = crushing.read_grains(args.meshes) if args.meshes else base.grains()
-        for name, p in (("rate", base), ("half", dataclasses.replace(base, rate_coefficient=coefficient / 2))):
+        grains = grains[:args.grains] if args.grains else grains
+        studies = [("rate", base), ("half", dataclasses.replace(base, rate_coefficient=coefficient / 2))]
+        if args.seed_spread:
+            studies.append(("seed", dataclasses.replace(base, seed=base.seed + 1)))
+        for name, p in studies:
             (out / name).mkdir(parents=True, exist_ok=True)
             t0 = time.perf_counter()
             table = crushing.study(grains, p.cohesions, p, workers=args.workers, output=out / name, progress=False)
@@ -129,6 +141,9 @@ def main(argv=None):
         for key in sorted(rate["first_split"], key=lambda k: (k[1], k[0])):
             w.writerow([key[0], key[1], *(repr(x[d].get(key, np.nan)) for d in DEFINITIONS for x in (rate, half))])
     rows = compare(rate, half)
+    if args.seed_spread:
+        seed = forces(out / "seed" / "results.h5")
+        rows += [dict(r, definition=r["definition"] + "_seed") for r in compare(rate, seed)]
     path = Path(args.csv) if args.csv else out / "rate_definitions.csv"
     with open(path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=COLUMNS)

@@ -188,6 +188,132 @@ def test_elastic_bonds_break_the_hyperstatic_interface_at_cn_times_area():
     assert not world.bonds()["intact"][at_interface].any()
 
 
+def test_least_norm_impulses_break_the_hyperstatic_interface_at_cn_times_area():
+    """bond_impulses="least_norm", rigid bonds: the 2x2-cell tension test, which the status rule
+    breaks at 19 % of c_n A on NLGS's impulses, breaks within 1 % of c_n A. The hand value: the
+    locked-rotation upper cube pulled straight up, its least-norm interface impulses are equal
+    stresses, all at the tension limit together when the pull reaches c_n A (the measured 99.7 %:
+    the pull is applied tetrahedron by tetrahedron, and the cube's own, 100 x stronger, bonds take
+    a small share of its spread)."""
+    cn = 2e4
+    world, lower, upper, interface = scenes.bonded_blocks(SIZE, cohesion_n=cn, cells=2, tolerance=1e-9,
+                                                          max_iterations=2000, bond_impulses="least_norm")
+    assert world.bond_impulses == "least_norm"
+    lock_rotations(world, upper)
+    increment = 0.005 * cn * AREA
+    # NLGS on the rigid interface stalls at ~1.01e-9 on a step near the limit (1 measured): counted.
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", grainbreak.ConvergenceWarning)
+        k, force = load_until_break(world, upper, interface, lambda k: (0, 0, (k + 0.37) * increment), 400)
+    assert len(caught) <= 2
+    assert k is not None
+    assert force[2] == pytest.approx(cn * AREA, rel=0.01)
+    assert world.solver_stats["least_norm_solved"]
+
+
+@pytest.mark.parametrize("rule", ["solver", "least_norm"])
+def test_least_norm_breaking_step_does_not_depend_on_the_row_order(rule):
+    """The 1x1-cell tension test (2 triangles, 6 interface points, hyperstatic) under three row
+    orders: on NLGS's impulses the first break comes at a different step for each (182, 188, 190
+    measured), on the least-norm ones at the same step for all, the first 0.5 % increment above
+    c_n A."""
+    cn = 2e4
+    steps = []
+    for seed in (0, 1, 2):
+        world, lower, upper, interface = scenes.bonded_blocks(SIZE, cohesion_n=cn, cells=1, tolerance=1e-9,
+                                                              max_iterations=100_000, bond_impulses=rule)
+        world.row_order_seed = seed
+        lock_rotations(world, upper)
+        increment = 0.005 * cn * AREA
+        k, force = load_until_break(world, upper, interface, lambda k: (0, 0, (k + 0.37) * increment), 400)
+        steps.append(k)
+    if rule == "least_norm":
+        assert steps == [steps[0]] * 3
+        assert cn * AREA <= (steps[0] + 0.37) * increment < cn * AREA + increment
+    else:
+        assert len(set(steps)) > 1 and max(steps) * increment < cn * AREA
+
+
+def _project_on_shifted_cone(P, n, mu, shift):
+    """Rows of P (#K by 3, world impulses) projected on {|P_t| <= mu (P.n + shift_k)}."""
+    out = np.empty_like(P)
+    for k in range(len(P)):
+        x = P[k] + shift[k] * n
+        xn = x @ n
+        xt = x - xn * n
+        nt = np.linalg.norm(xt)
+        if nt <= mu * xn:
+            y = x
+        elif mu * nt <= -xn:
+            y = np.zeros(3)
+        else:
+            a = (xn + mu * nt) / (1 + mu * mu)
+            y = a * n + mu * a * xt / nt
+        out[k] = y - shift[k] * n
+    return out
+
+
+def _least_norm_by_dykstra(A, c, n, mu, shift, iterations=2000):
+    """The P (#K by 3) of least sum |P_k|^2 / shift_k with A vec(P) = c, each P_k in its shifted
+    cone: Dykstra's alternating projections of 0 on the affine set and the cones (in rho = P /
+    sqrt(shift), where the cost is |rho|^2), an algorithm independent of the World's Newton."""
+    w = np.repeat(np.sqrt(shift), 3)
+    B = A * w
+    to_affine = B.T @ np.linalg.inv(B @ B.T)
+    x, p, q = np.zeros(B.shape[1]), np.zeros(B.shape[1]), np.zeros(B.shape[1])
+    for _ in range(iterations):
+        y = x + p - to_affine @ (B @ (x + p) - c)
+        p = x + p - y
+        z = _project_on_shifted_cone(((y + q) * w).reshape(-1, 3), n, mu, shift).ravel() / w
+        q = y + q - z
+        x = z
+    return (x * w).reshape(-1, 3)
+
+
+@pytest.mark.parametrize("force, at", [((60.0, 0.0, -50.0), (0.08, 0.01)), ((78.9, -15.5, -145.1), (0.047, 0.064)),
+                                       ((49.6, -11.4, 31.0), (0.001, 0.021))])
+def test_least_norm_impulses_against_an_independent_projection(force, at):
+    """One tetrahedron bonded to a fixed plate by one face (3 points: 9 unknowns, 6 equations),
+    loaded below its strength by a force at a point of the face plane; it stays at rest. Its
+    bond impulses under bond_impulses="least_norm" are those of least sum |P|^2 / (c_n S h) that
+    hold it at rest (sum P = -F h, sum (x_k - x) x P_k = -(x_F - x) x F h) inside the shifted
+    Mohr-Coulomb cones, computed here by Dykstra's projections: 1e-8 of the tension capacity. The
+    last two loads put one point on its cone (margin 0, the others inside): that point, and only
+    it, breaks (status slide)."""
+    cn, h = 2e4, 1e-3
+    world, tet, _, _, _ = tet_on_plate(cn, bond_impulses="least_norm")
+    x = world.positions[tet].copy()
+    f = np.asarray(force)
+    point = np.array([at[0], at[1], 0.0])
+    torque = np.cross(point - x, f)
+    world.apply_force(tet, f, torque)
+    world.step()
+    assert np.abs(world.velocities[tet]).max() < 1e-9
+    b = world.bonds()
+    n, shift = b["normal"][0], cn * b["area"] * h
+    A = np.zeros((6, 9))
+    for k in range(3):
+        d = b["point"][k] - x
+        A[:3, 3 * k:3 * k + 3] = np.eye(3)
+        A[3:, 3 * k:3 * k + 3] = [[0, -d[2], d[1]], [d[2], 0, -d[0]], [-d[1], d[0], 0]]
+    reference = _least_norm_by_dykstra(A, np.r_[-f * h, -torque * h], n, 1.0, shift)
+    np.testing.assert_allclose(b["impulse"], reference, rtol=0, atol=1e-8 * shift.max())
+    rn = reference @ n
+    margin = (rn + shift - np.linalg.norm(reference - np.outer(rn, n), axis=1)) / shift
+    on_cone = margin < 1e-6
+    np.testing.assert_array_equal(b["status"] != 1, on_cone)
+    np.testing.assert_array_equal(b["intact"], ~on_cone)
+    assert on_cone.sum() == (0 if force[2] == -50.0 else 1)
+
+
+def test_least_norm_option_checks_its_value():
+    with pytest.raises(ValueError, match="bond_impulses"):
+        grainbreak.World(1e-3, bond_impulses="minimal")
+    with pytest.raises(ValueError, match="rigid_fragments"):
+        grainbreak.World(1e-3, bond_impulses="least_norm", rigid_fragments=True)
+    assert grainbreak.World(1e-3).bond_impulses == "solver"
+
+
 @pytest.mark.parametrize("load", ["tension", "shear", "shear under compression"])
 def test_elastic_bonds_break_one_face_at_its_strength_under_the_status_rule(load):
     """One face (3 points) pulled through its centroid, rotations free, under the status rule:

@@ -72,8 +72,10 @@ void bind_world(py::module_& m) {
   py::class_<World>(m, "World", "Bodies, contacts and the Moreau-Jean time step (MODEL.md §2-§6).")
       .def(py::init([](double dt, const Vec3& gravity, double theta, double friction, py::object alert,
                        double tolerance, int max_iterations, const std::string& breaking, const std::string& criterion,
-                       py::object reference_speed, bool polish, bool rigid_fragments) {
+                       py::object reference_speed, bool polish, bool rigid_fragments,
+                       const std::string& bond_impulses) {
              WorldSettings s;
+             s.bond_impulses = bond_impulses_rule(bond_impulses);
              s.solver.polish = polish;
              s.rigid_fragments = rigid_fragments;
              s.breaking = breaking_rule(breaking);
@@ -95,7 +97,7 @@ void bind_world(py::module_& m) {
            py::arg("alert") = py::none(), py::arg("tolerance") = 1e-4, py::arg("max_iterations") = 1000,
            py::arg("breaking") = "status", py::arg("criterion") = "siconos", py::arg("reference_speed") = py::none(),
            py::arg("polish") = false,
-           py::arg("rigid_fragments") = false,
+           py::arg("rigid_fragments") = false, py::arg("bond_impulses") = "solver",
            "dt: step (s); gravity (m/s^2); theta in [1/2, 1]; friction: default Coulomb coefficient; "
            "alert: detection distance (m), default 5% of the median body radius; tolerance, "
            "max_iterations (sweeps) and criterion of the NLGS solver (MODEL.md §6): 'siconos' (the "
@@ -107,7 +109,13 @@ void bind_world(py::module_& m) {
            "solve that brings bodies locked by their closed contacts to rest, kept where it lowers the error; "
            "docs/design.md); "
            "rigid_fragments: solve every fragment of >= 2 free bodies as one rigid body and its bonds from "
-           "a per-fragment problem (docs/design.md, Rigid fragments; default False: the coupled step).")
+           "a per-fragment problem (docs/design.md, Rigid fragments; default False: the coupled step); "
+           "bond_impulses: which impulses of the intact rigid bond points the breaking rule reads, 'solver' "
+           "(NLGS's, the default) or 'least_norm' (at the points that do not move, the unique impulses of least "
+           "sum |r|^2 / (c_n S dt) in their Mohr-Coulomb cones with the step's body velocities: a decision "
+           "independent of the solver's path; docs/design.md, Bonds).")
+      .def_property_readonly("bond_impulses", [](const World& w) { return std::string(bond_impulses_name(w.settings().bond_impulses)); },
+                             "Which bond impulses the breaking rule reads: 'solver' or 'least_norm'.")
       .def_property_readonly("rigid_fragments", [](const World& w) { return w.settings().rigid_fragments; },
                              "Whether steps solve fragments as rigid bodies (World(..., rigid_fragments=True)).")
       .def_property_readonly("breaking", [](const World& w) { return std::string(breaking_rule_name(w.settings().breaking)); },
@@ -272,6 +280,7 @@ void bind_world(py::module_& m) {
             d["sweeps"] = s.sweeps;
             d["peak_reaction"] = s.peak_reaction;
             d["broken_points"] = s.broken_points;
+            d["least_norm_unsolved"] = s.least_norm_unsolved;
             d["kinetic_bound"] = s.kinetic_bound;
             return d;
           },
@@ -354,6 +363,8 @@ void bind_world(py::module_& m) {
                                d["contacts"] = s.contacts;
                                d["bond_points"] = s.bond_points;
                                d["broken_points"] = s.broken_points;
+                               d["least_norm_points"] = s.least_norm_points;
+                               d["least_norm_solved"] = s.least_norm_solved;
                                d["pairs_tested"] = s.pairs_tested;
                                d["pairs_reused"] = s.pairs_reused;
                                d["detection_seconds"] = s.detection_seconds;

@@ -45,6 +45,7 @@ RampStats step_ramp(World& world, const ForceRamp& ramp, long first, long last) 
     const StepStats& s = world.step();
     out.last_step = k;
     out.unconverged += !s.converged;
+    out.least_norm_unsolved += !s.least_norm_solved;
     if (s.error > out.worst_error) out.worst_error = s.error;
     out.sweeps += s.iterations;
     const double reaction = -ramp.direction.dot(world.reaction(ramp.body));

@@ -31,6 +31,7 @@ struct RampStats {
   long sweeps = 0;             // NLGS sweeps
   double peak_reaction = 0;    // largest reaction on the body against direction (N), floored at 0
   int broken_points = 0;       // bond points broken in the last step run
+  int least_norm_unsolved = 0;  // steps whose least-norm bond impulses did not converge (World: bond_impulses)
   // After the last step run: an upper bound on the kinetic energy (J) of ramp.kinetic_bodies,
   // translational + rotational, that holds for any evaluation order of its sums (see kinetic_bound).
   double kinetic_bound = 0;

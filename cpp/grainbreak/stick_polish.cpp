@@ -318,8 +318,22 @@ PolishResult StickPolish::rest(std::vector<ContactRow>& rows, std::vector<Vec6>&
   PolishResult result;
   std::vector<int> stick;
   if (!prepare(rows, v, inv, open_speed, stick, result) || stick.empty()) return result;
+  cone_least_norm(rows, stick, v, inv, rest_speed_factor * open_speed, false, 0.0, result);
+  return result;
+}
+
+PolishResult StickPolish::least_norm(std::vector<ContactRow>& rows, const std::vector<int>& set, std::vector<Vec6>& v,
+                                     const std::vector<InverseMass>& inv, double speed, double boundary) {
+  PolishResult result;
+  if (!set.empty()) cone_least_norm(rows, set, v, inv, speed, true, boundary, result);
+  return result;
+}
+
+void StickPolish::cone_least_norm(std::vector<ContactRow>& rows, const std::vector<int>& stick, std::vector<Vec6>& v,
+                                  const std::vector<InverseMass>& inv, double speed, bool keep_velocities,
+                                  double boundary, PolishResult& result) {
   const int n = int(v.size());
-  // The polished bodies (index_) and each point's sides (-1: not polished).
+  // The bodies whose momentum balance constrains the set (index_) and each point's sides (-1: none).
   index_.assign(n, -1);
   std::vector<int> bodies;
   for (const int k : stick) {
@@ -328,15 +342,37 @@ PolishResult StickPolish::rest(std::vector<ContactRow>& rows, std::vector<Vec6>&
     if (row.b_responds && index_[row.b] < 0) index_[row.b] = int(bodies.size()), bodies.push_back(row.b);
   }
   const int m = int(bodies.size());
-  if (m == 0) return result;
+  if (m == 0) return;
   const std::size_t np = stick.size();
-  // Work arrays (members: their memory is kept from step to step).
+  // Per body, the 6 x 6 inverse mass (keep_velocities: the balance is written on velocities,
+  // M^-1 J^T r = M^-1 b, so that imposed components, zero rows of M^-1, constrain nothing).
+  std::vector<Mat6> mobility(keep_velocities ? m : 0, Mat6::Zero());
+  for (int i = 0; i < int(mobility.size()); ++i) {
+    mobility[i].topLeftCorner<3, 3>() = inv[bodies[i]].linear.asDiagonal();
+    mobility[i].bottomRightCorner<3, 3>() = inv[bodies[i]].angular;
+  }
+  // Work arrays (members: their memory is kept from step to step). Ja, Jb: the dual's Jacobians
+  // (keep_velocities: a_k J M^-1); va_, vb_: the points' velocity Jacobians (keep_velocities only).
   std::vector<Jac>& Ja = ja_;
   std::vector<Jac>& Jb = jb_;
   std::vector<int>& ia = ia_;
   std::vector<int>& ib = ib_;
   std::vector<int>& block = block_;
   Ja.resize(np), Jb.resize(np), ia.resize(np), ib.resize(np), block.assign(np, -1);
+  va_.resize(keep_velocities ? np : 0), vb_.resize(keep_velocities ? np : 0);
+  weight_.assign(np, 1.0), shift_.assign(np, 0.0);
+  // keep_velocities: each point's weight a_k = sqrt(shift_k) (a contact's: the median bond point's
+  // shift, 1 without bond points), so that |rho|^2 with rho_k = r_k / a_k is least_norm's cost.
+  double reference = 1.0;
+  if (keep_velocities) {
+    std::vector<double> shifts;
+    for (const int k : stick)
+      if (rows[k].shift > 0) shifts.push_back(rows[k].shift);
+    if (!shifts.empty()) {
+      std::nth_element(shifts.begin(), shifts.begin() + shifts.size() / 2, shifts.end());
+      reference = shifts[shifts.size() / 2];
+    }
+  }
   std::vector<int> pattern;
   Eigen::VectorXd diag = Eigen::VectorXd::Zero(6 * m);
   for (std::size_t i = 0; i < np; ++i) {
@@ -345,6 +381,14 @@ PolishResult StickPolish::rest(std::vector<ContactRow>& rows, std::vector<Vec6>&
     ib[i] = row.b_responds ? index_[row.b] : -1;
     Ja[i] = side_jacobian(row, false);
     Jb[i] = side_jacobian(row, true);
+    if (keep_velocities) {
+      va_[i] = Ja[i], vb_[i] = Jb[i];
+      // min |rho|^2 / 2 over the cone shifted by shift_k / a_k (a cone scaled by 1 / a_k).
+      weight_[i] = std::sqrt(row.shift > 0 ? row.shift : reference);
+      shift_[i] = row.shift / weight_[i];
+      if (ia[i] >= 0) Ja[i] = weight_[i] * Ja[i] * mobility[ia[i]];
+      if (ib[i] >= 0) Jb[i] = weight_[i] * Jb[i] * mobility[ib[i]];
+    }
     if (ia[i] >= 0) diag.segment<6>(6 * ia[i]) += Ja[i].colwise().squaredNorm().transpose();
     if (ib[i] >= 0) diag.segment<6>(6 * ib[i]) += Jb[i].colwise().squaredNorm().transpose();
   }
@@ -360,26 +404,28 @@ PolishResult StickPolish::rest(std::vector<ContactRow>& rows, std::vector<Vec6>&
       block[i] = it->second;
     }
     pattern.push_back(m);
-    pattern.push_back(-1);  // marks rest's matrix (never equal to a polish pattern)
+    pattern.push_back(keep_velocities ? -2 : -1);  // marks rest's / least_norm's matrix (never a polish pattern)
   };
-  // Jacobi scaling of J_S^T J_S (z = y / s), fixed over the iterations.
-  if (!(diag.minCoeff() > 0)) return result;
+  // Jacobi scaling of J_S^T J_S (z = y / s), fixed over the iterations (keep_velocities: an
+  // imposed component, a zero column, is scaled by 1 and held at 0 by the regularisation).
+  if (keep_velocities) diag = (diag.array() > 0).select(diag, 1.0);
+  if (!(diag.minCoeff() > 0)) return;
   const Eigen::VectorXd s = diag.cwiseSqrt().cwiseInverse();
-  // b = -M v + J_S^T r_S per polished body: the momentum whose balance leaves it at rest.
-  Eigen::VectorXd b(6 * m);
-  std::vector<Mat3> inertia(m);
-  for (int i = 0; i < m; ++i) {
-    const int body = bodies[i];
-    inertia[i] = inv[body].angular.inverse();
-    b.segment<3>(6 * i) = -v[body].head<3>().cwiseQuotient(inv[body].linear);
-    b.segment<3>(6 * i + 3) = -(inertia[i] * v[body].tail<3>());
-  }
+  // b per body: the momentum whose balance the set's impulses must give, -M v + J_S^T r_S (rest:
+  // the bodies at rest), or M^-1 J_S^T r_S (keep_velocities: the converged step's velocities).
+  Eigen::VectorXd b = Eigen::VectorXd::Zero(6 * m);
+  if (!keep_velocities)
+    for (int i = 0; i < m; ++i) {
+      const int body = bodies[i];
+      b.segment<3>(6 * i) = -v[body].head<3>().cwiseQuotient(inv[body].linear);
+      b.segment<3>(6 * i + 3) = -(inv[body].angular.inverse() * v[body].tail<3>());
+    }
   for (std::size_t i = 0; i < np; ++i) {
-    const Vec3& r = rows[stick[i]].r;
+    const Vec3 r = rows[stick[i]].r / weight_[i];
     if (ia[i] >= 0) b.segment<6>(6 * ia[i]) += Ja[i].transpose() * r;
     if (ib[i] >= 0) b.segment<6>(6 * ib[i]) += Jb[i].transpose() * r;
   }
-  // y from the last step's rest where a body had one.
+  // y from the last step's solve where a body had one.
   if (int(rest_y_.size()) != n) rest_y_.assign(n, Vec6::Zero());
   Eigen::VectorXd y(6 * m), g(6 * m), trial(6 * m), g_trial(6 * m);
   for (int i = 0; i < m; ++i) y.segment<6>(6 * i) = rest_y_[bodies[i]];
@@ -387,7 +433,9 @@ PolishResult StickPolish::rest(std::vector<ContactRow>& rows, std::vector<Vec6>&
   std::vector<Mat3>&D = d_, &D_trial = d_trial_;
   std::vector<ContactStatus>&status = status_, &status_trial = status_trial_;
   r.resize(np), r_trial.resize(np), D.resize(np), D_trial.resize(np), status.resize(np), status_trial.resize(np);
-  // The dual's value b.y - |r|^2 / 2 at y, with r = P_K(J y) per point and the gradient b - J^T r.
+  // The dual's value b.y - sum (|w|^2 - |w - r|^2) / 2 at y, with w = J y and r = P_K(w) per point
+  // (K: the point's cone, shifted by shift_ along -n), and the gradient b - J^T r. (Unshifted:
+  // w.r = |r|^2, and the sum is |r|^2.)
   const auto evaluate = [&](const Eigen::VectorXd& at, std::vector<Vec3>& rr, std::vector<Mat3>* DD,
                             std::vector<ContactStatus>& st, Eigen::VectorXd& grad) {
     double value = b.dot(at);
@@ -396,27 +444,39 @@ PolishResult StickPolish::rest(std::vector<ContactRow>& rows, std::vector<Vec6>&
       Vec3 w = Vec3::Zero();
       if (ia[i] >= 0) w += Ja[i] * at.segment<6>(6 * ia[i]);
       if (ib[i] >= 0) w += Jb[i] * at.segment<6>(6 * ib[i]);
-      st[i] = project_on_cone(w, rows[stick[i]].mu, rr[i], DD ? &(*DD)[i] : nullptr);
-      value -= 0.5 * rr[i].squaredNorm();
+      if (shift_[i] == 0) {
+        st[i] = project_on_cone(w, rows[stick[i]].mu, rr[i], DD ? &(*DD)[i] : nullptr);
+        value -= 0.5 * rr[i].squaredNorm();
+      } else {
+        st[i] = project_on_cone(w + Vec3(shift_[i], 0, 0), rows[stick[i]].mu, rr[i], DD ? &(*DD)[i] : nullptr);
+        rr[i][0] -= shift_[i];
+        value -= 0.5 * (w.squaredNorm() - (w - rr[i]).squaredNorm());
+      }
       if (ia[i] >= 0) grad.segment<6>(6 * ia[i]) -= Ja[i].transpose() * rr[i];
       if (ib[i] >= 0) grad.segment<6>(6 * ib[i]) -= Jb[i].transpose() * rr[i];
     }
     return value;
   };
-  // At rest when every point's velocity under v = -M^-1 g (the bodies' velocities with r) is
-  // within rest_speed_factor x open_speed.
-  const double rest_speed = rest_speed_factor * open_speed;
+  // Solved when every point's velocity under the bodies' velocity change (rest: v = -M^-1 g, the
+  // bodies' velocities with r; keep_velocities: -g, the change from the set's present impulses)
+  // is within `speed`.
   const auto at_rest = [&](const Eigen::VectorXd& grad) {
     std::vector<Vec6> u(m);
     for (int i = 0; i < m; ++i) {
+      if (keep_velocities) {
+        u[i] = -grad.segment<6>(6 * i);
+        continue;
+      }
       const InverseMass& mi = inv[bodies[i]];
       u[i] << -mi.linear.cwiseProduct(grad.segment<3>(6 * i)), -(mi.angular * grad.segment<3>(6 * i + 3));
     }
     for (std::size_t i = 0; i < np; ++i) {
       Vec3 w = Vec3::Zero();
-      if (ia[i] >= 0) w += Ja[i] * u[ia[i]];
-      if (ib[i] >= 0) w += Jb[i] * u[ib[i]];
-      if (!(w.squaredNorm() <= rest_speed * rest_speed)) return false;
+      const Jac& A = keep_velocities ? va_[i] : Ja[i];
+      const Jac& B = keep_velocities ? vb_[i] : Jb[i];
+      if (ia[i] >= 0) w += A * u[ia[i]];
+      if (ib[i] >= 0) w += B * u[ib[i]];
+      if (!(w.squaredNorm() <= speed * speed)) return false;
     }
     return true;
   };
@@ -435,19 +495,29 @@ PolishResult StickPolish::rest(std::vector<ContactRow>& rows, std::vector<Vec6>&
       oblock.resize(pattern.size() / 2 - 1);
       value = evaluate(y, r, &D, status, g);
     }
-    // Newton matrix J^T D J by 6 x 6 blocks (lower part), Jacobi-scaled and regularised.
-    for (Mat6& B : dblock) B.setZero();
-    for (Mat6& B : oblock) B.setZero();
-    for (std::size_t i = 0; i < np; ++i) {
-      if (status[i] == ContactStatus::open) continue;
-      const Jac DJa = D[i] * Ja[i], DJb = D[i] * Jb[i];
-      if (ia[i] >= 0) dblock[ia[i]] += Ja[i].transpose() * DJa;
-      if (ib[i] >= 0) dblock[ib[i]] += Jb[i].transpose() * DJb;
-      if (block[i] >= 0) oblock[block[i]] += ia[i] > ib[i] ? Mat6(Ja[i].transpose() * DJb) : Mat6(Jb[i].transpose() * DJa);
+    // least_norm: at the first iteration, where the points' statuses (so the active set) and the
+    // pattern are those of the last factorised matrix, that factorisation is used as it is (a frozen Newton matrix: from
+    // step to step the geometry changes by round-off, the step by a little more than that; the
+    // iteration still stops on the exact gradient).
+    const bool frozen = keep_velocities && it == 0 && frozen_valid_ && pattern == pattern_ && status == frozen_status_;
+    if (!frozen) {
+      // Newton matrix J^T D J by 6 x 6 blocks (lower part), Jacobi-scaled and regularised.
+      for (Mat6& B : dblock) B.setZero();
+      for (Mat6& B : oblock) B.setZero();
+      for (std::size_t i = 0; i < np; ++i) {
+        if (status[i] == ContactStatus::open) continue;
+        const Jac DJa = D[i] * Ja[i], DJb = D[i] * Jb[i];
+        if (ia[i] >= 0) dblock[ia[i]] += Ja[i].transpose() * DJa;
+        if (ib[i] >= 0) dblock[ib[i]] += Jb[i].transpose() * DJb;
+        if (block[i] >= 0) oblock[block[i]] += ia[i] > ib[i] ? Mat6(Ja[i].transpose() * DJb) : Mat6(Jb[i].transpose() * DJa);
+      }
+      const Sparse H = scaled_lower_blocks(m, dblock, oblock, pattern, s, regularization);
+      frozen_valid_ = false;
+      if (!factorize(H, pattern, 0.0, result)) return;
+      if (keep_velocities) frozen_valid_ = true, frozen_status_ = status, frozen_scale_ = s;
     }
-    const Sparse H = scaled_lower_blocks(m, dblock, oblock, pattern, s, regularization);
-    if (!factorize(H, pattern, 0.0, result)) return result;
-    const Eigen::VectorXd step = s.cwiseProduct(solver_->solve(s.cwiseProduct(g)));
+    const Eigen::VectorXd& scale = frozen ? frozen_scale_ : s;
+    const Eigen::VectorXd step = scale.cwiseProduct(solver_->solve(scale.cwiseProduct(g)));
     // Armijo backtracking on the (concave) dual; near the solution its increase is below the
     // round-off of its value (b.y and |r|^2 / 2 cancel), so a step that reduces the scaled
     // gradient is accepted too.
@@ -469,27 +539,40 @@ PolishResult StickPolish::rest(std::vector<ContactRow>& rows, std::vector<Vec6>&
         value = next;
       }
     }
+    // A frozen matrix that does not take the scaled gradient down tenfold is made afresh.
+    if (frozen && (!accepted || !(s.cwiseProduct(g).norm() <= 0.1 * residual))) {
+      frozen_valid_ = false;
+      if (!accepted) continue;
+    }
     if (!accepted) break;
   }
-  if (!result.converged) return result;
-  // The impulses r = P_K(J y), and y kept for the next step (0 for the bodies not polished).
+  if (!result.converged) return;
+  // The impulses r = P_K(J y) (keep_velocities: a point within `boundary` x its shift of its
+  // cone's surface is on it), and y kept for the next step (0 for the bodies not solved).
   for (std::size_t i = 0; i < np; ++i) {
     ContactRow& row = rows[stick[i]];
-    apply_impulse(row, r[i] - row.r, inv, v);
-    row.r = r[i];
+    const Vec3 next = weight_[i] * r[i];
+    if (keep_velocities) {
+      const Vec3 shifted = next + Vec3(row.shift, 0, 0);
+      const double inside = (row.mu * shifted[0] - std::hypot(shifted[1], shifted[2])) / std::sqrt(1 + row.mu * row.mu);
+      status[i] = !(inside > boundary * row.shift)
+                      ? (shifted.norm() > boundary * row.shift ? ContactStatus::slide : ContactStatus::open)
+                      : ContactStatus::stick;
+    }
+    apply_impulse(row, next - row.r, inv, v);
+    row.r = next;
     row.status = status[i];
   }
-  // The polished bodies are at rest: their velocities are set to zero exactly, not left at the
-  // round-off of the impulses' sum (within rest_speed of it), so that their poses stay the same
-  // bit for bit and a still structure's next step sees the same geometry.
+  // rest: the polished bodies are at rest: their velocities are set to zero exactly, not left at
+  // the round-off of the impulses' sum (within rest_speed of it), so that their poses stay the
+  // same bit for bit and a still structure's next step sees the same geometry.
   std::fill(rest_y_.begin(), rest_y_.end(), Vec6::Zero());
   for (int i = 0; i < m; ++i) {
     rest_y_[bodies[i]] = y.segment<6>(6 * i);
-    v[bodies[i]].setZero();
+    if (!keep_velocities) v[bodies[i]].setZero();
   }
   result.applied = true;
   result.rows = int(np);
-  return result;
 }
 
 }  // namespace grainbreak

@@ -55,6 +55,23 @@ class StickPolish {
   PolishResult rest(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const std::vector<InverseMass>& inv,
                     double open_speed);
 
+  // Least-norm impulses (WorldSettings::bond_impulses, docs/design.md, Bonds): on the points `set`
+  // (rows without compliance: contacts, rigid bond points), the impulses r of least
+  // sum |r_k|^2 / w_k (w_k: a bond point's shift c_n S_k h, its tension capacity, so that the cost
+  // is sum (stress / strength)^2 x S h; a contact's: the median bond point's) inside each point's
+  // cone, shifted for a bond (r_n >= -shift, |r_t| <= mu (r_n + shift)), with the same velocity
+  // change of every body,
+  // M^-1 J_S^T r = M^-1 J_S^T r_S (r_S: the set's present impulses; zero rows of M^-1, imposed
+  // components, constrain nothing): unique (a strictly convex cost on a convex set), whatever
+  // impulses r_S the solver's path gave. The same semismooth Newton as rest, on
+  // max_y b.y - sum (|w|^2 - |w - P_K(w)|^2) / 2, w = J_S y. Solved when the velocity change that
+  // the new impulses make at every point is within `speed`; then each point's status is stick
+  // where it is more than `boundary` x shift inside its cone, else slide (open at the apex, the
+  // tension limit), its impulse set and v changed by the (within `speed`) difference. Not
+  // solved (applied = false): nothing changed.
+  PolishResult least_norm(std::vector<ContactRow>& rows, const std::vector<int>& set, std::vector<Vec6>& v,
+                          const std::vector<InverseMass>& inv, double speed, double boundary);
+
   // Whether a converged step should try rest (solve_nlgs): always while rest keeps succeeding;
   // after a failure (bodies that move) only every 2, 4, ..., 64 converged steps.
   bool settle_due() {
@@ -74,6 +91,7 @@ class StickPolish {
     pattern_.clear();
     factored_.clear();
     rest_y_.clear();
+    frozen_valid_ = false;
     return *this;
   }
 
@@ -88,6 +106,10 @@ class StickPolish {
   // gaps beside them released; false where the polish is not applicable (see polish).
   bool prepare(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const std::vector<InverseMass>& inv,
                double open_speed, std::vector<int>& stick, PolishResult& result);
+  // rest's and least_norm's solve on the points `stick` (keep_velocities: least_norm's problem).
+  void cone_least_norm(std::vector<ContactRow>& rows, const std::vector<int>& stick, std::vector<Vec6>& v,
+                       const std::vector<InverseMass>& inv, double speed, bool keep_velocities, double boundary,
+                       PolishResult& result);
   // Factorises H (pattern `pattern`: its body pairs, its last entry the body count; the ordering and
   // symbolic analysis are kept while it holds) unless H equals the last factorised matrix bit for
   // bit; false where a pivot of the Jacobi-scaled H is not above min_pivot.
@@ -106,9 +128,14 @@ class StickPolish {
   std::vector<double> factored_;  // values of the matrix solver_ holds (empty: none)
   std::vector<Vec6> rest_y_;      // rest: per body, the last step's dual variable y (0: none)
   int settle_backoff_ = 0, settle_skip_ = 0;  // settle_due's back-off after a failed rest
-  // rest's work arrays, per point of the set: sides' Jacobians and polished-body indices, body-pair
+  // rest's and least_norm's work arrays, per point of the set: sides' Jacobians and polished-body indices, body-pair
   // block, impulses, derivatives and statuses (at y and at a line-search trial)
-  std::vector<Eigen::Matrix<double, 3, 6>> ja_, jb_;
+  // (least_norm: its velocity Jacobians va_, vb_, the weights a_k and the scaled cones' shifts)
+  std::vector<Eigen::Matrix<double, 3, 6>> ja_, jb_, va_, vb_;
+  std::vector<double> weight_, shift_;
+  bool frozen_valid_ = false;  // least_norm: the factorisation in solver_ is that of frozen_status_
+  std::vector<ContactStatus> frozen_status_;
+  Eigen::VectorXd frozen_scale_;  // and of this Jacobi scaling
   std::vector<int> ia_, ib_, block_;
   std::vector<Vec3> r_, r_trial_;
   std::vector<Mat3> d_, d_trial_;

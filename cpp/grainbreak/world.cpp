@@ -53,6 +53,14 @@ BreakingRule breaking_rule(const std::string& name) {
 
 const char* breaking_rule_name(BreakingRule rule) { return rule == BreakingRule::motion ? "motion" : "status"; }
 
+BondImpulses bond_impulses_rule(const std::string& name) {
+  if (name == "solver") return BondImpulses::solver;
+  if (name == "least_norm") return BondImpulses::least_norm;
+  throw InputError("World: bond_impulses must be 'solver' or 'least_norm', got '" + name + "'");
+}
+
+const char* bond_impulses_name(BondImpulses rule) { return rule == BondImpulses::least_norm ? "least_norm" : "solver"; }
+
 World::World(const WorldSettings& s) : settings_(s) {
   if (!(s.dt > 0) || !std::isfinite(s.dt)) throw InputError("World: dt must be finite and > 0, got " + std::to_string(s.dt));
   if (!(s.theta >= 0.5 && s.theta <= 1.0)) throw InputError("World: theta must be in [1/2, 1], got " + std::to_string(s.theta));
@@ -61,6 +69,10 @@ World::World(const WorldSettings& s) : settings_(s) {
   if (!std::isfinite(s.alert)) throw InputError("World: alert must be finite");
   if (s.breaking != BreakingRule::status && s.breaking != BreakingRule::motion)
     throw InputError("World: breaking must be 'status' or 'motion'");
+  if (s.bond_impulses != BondImpulses::solver && s.bond_impulses != BondImpulses::least_norm)
+    throw InputError("World: bond_impulses must be 'solver' or 'least_norm'");
+  if (s.bond_impulses == BondImpulses::least_norm && s.rigid_fragments)
+    throw InputError("World: bond_impulses='least_norm' is for the coupled step (rigid_fragments has its own min-norm bonds)");
   if (!std::isfinite(s.reference_speed)) throw InputError("World: reference_speed must be finite");
   set_solver(s.solver.tolerance, s.solver.max_iterations, s.solver.criterion);
   material_index("default");
@@ -720,6 +732,26 @@ const StepStats& World::step() {
   // keep that much.
   const bool needs_motion = settings_.breaking == BreakingRule::motion;
   const double eta = 10.0 * settings_.solver.tolerance * res.scale;
+  // Least-norm bond impulses (BondImpulses::least_norm) at the intact rigid points that do not
+  // move (|u| <= eta): the rule below then reads a function of the state, not of NLGS's path.
+  // A point within the solver's tolerance x its tension capacity of its cone's surface is on it
+  // (b, the balance the impulses must meet, is known to about that relative precision).
+  stats_.least_norm_points = 0;
+  stats_.least_norm_solved = true;
+  if (settings_.bond_impulses == BondImpulses::least_norm && nb > 0) {
+    least_norm_set_.clear();
+    for (size_t k = 0; k < rows_.size(); ++k) {
+      const ContactRow& row = rows_[k];
+      if (row.compliance_n == 0 && row.compliance_t == 0 && local_velocity(row, velocities_).norm() <= eta)
+        least_norm_set_.push_back(int(k));
+    }
+    if (!least_norm_set_.empty()) {
+      const PolishResult ln = bond_least_norm_.least_norm(rows_, least_norm_set_, velocities_, inv,
+                                                          0.1 * eta, settings_.solver.tolerance);
+      stats_.least_norm_solved = ln.applied;
+      stats_.least_norm_points = ln.applied ? ln.rows : 0;
+    }
+  }
   for (size_t k = 0; k < nb; ++k) {
     const ContactRow& row = rows_[k];
     Bond& bond = bonds_[bond_rows_[k].first];

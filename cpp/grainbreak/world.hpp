@@ -23,6 +23,18 @@ namespace grainbreak {
 //           velocity resolution (docs/design.md, Bonds).
 enum class BreakingRule : int8_t { status = 0, motion = 1 };
 
+// Which impulses of a step's intact rigid bond points the breaking rule reads:
+//   solver:     the solver's (NLGS picks one of a hyperstatic grain's many by its path; the default),
+//   least_norm: among those with the step's body velocities, each point in its Mohr-Coulomb cone,
+//               the least-norm ones (sum |r|^2 / (c_n S h), unique: StickPolish::least_norm;
+//               docs/design.md, Bonds), at the points whose velocity is within the solver's
+//               resolution (the motion rule's); the others keep the solver's.
+enum class BondImpulses : int8_t { solver = 0, least_norm = 1 };
+
+// "solver" or "least_norm"; InputError naming the parameter otherwise.
+BondImpulses bond_impulses_rule(const std::string& name);
+const char* bond_impulses_name(BondImpulses rule);
+
 // "status" or "motion"; InputError naming the parameter otherwise.
 BreakingRule breaking_rule(const std::string& name);
 const char* breaking_rule_name(BreakingRule rule);
@@ -35,6 +47,7 @@ struct WorldSettings {
   double friction = 0.3;                 // Coulomb coefficient of pairs without a table entry
   double alert = -1;                     // alert distance, m; < 0: 5% of the median body radius
   BreakingRule breaking = BreakingRule::status;  // when a bond point breaks (see above)
+  BondImpulses bond_impulses = BondImpulses::solver;  // which impulses it reads (see above)
   // Velocity scale V of the solver's velocity criterion (MODEL.md §6), m/s; <= 0: |g| h, or
   // without gravity the largest free speed of a body in the step (|v| + |w| x bounding radius).
   double reference_speed = 0;
@@ -67,6 +80,8 @@ struct StepStats {
   int contacts = 0;             // contact points in the step's problem (bond points included)
   int bond_points = 0;          // of which bond points (intact or broken, of active bonds)
   int broken_points = 0;        // bond points that broke in this step
+  int least_norm_points = 0;    // bond_impulses = least_norm: points given least-norm impulses
+  bool least_norm_solved = true;  // false: its Newton did not converge, the solver's impulses kept
   int pairs_tested = 0;         // pairs that reached the narrow phase
   int pairs_reused = 0;         // of which reused from the last step (still_pairs.hpp)
   double detection_seconds = 0;
@@ -183,6 +198,8 @@ class World {
   std::vector<ContactRow> rows_;  // bond points first, then contact points
   RowGroups groups_;              // the face manifolds' rows (assemble, then in solved order)
   StickPolish polish_;            // the stick polish's work space (kept: its analysis is reused)
+  StickPolish bond_least_norm_;   // bond_impulses = least_norm: its work space and last dual y
+  std::vector<int> least_norm_set_;  // its points (rows), per step
   StillPairs still_pairs_;        // the last step's manifolds and rows, for pairs that have not moved
   bool reuse_still_pairs_ = true;
   std::vector<std::pair<int, int>> bond_rows_;  // (bond, point) of each leading bond row

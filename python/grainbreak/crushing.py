@@ -117,6 +117,11 @@ MAX_ITERATIONS = 500
 #: run from (its seed, grain, cohesion) instead (CrushingStudy.shuffle_rows).
 ROW_ORDER_SEED = 0
 
+#: Which impulses of a crush's rigid bonds the breaking rule reads (World(..., bond_impulses=...)):
+#: "solver" (NLGS's, path-dependent on a hyperstatic grain) or "least_norm" (docs/design.md, Bonds).
+BOND_IMPULSES_RULES = ("solver", "least_norm")
+BOND_IMPULSES = "solver"
+
 #: The paper's two quoted breakage forces (§3 text: "increases from 13N to 1500N"), N by cohesion in Pa.
 PAPER_VALUES = {1e3: 13.0, 1e7: 1500.0}
 #: LMGC90 itself on the same protocol (issue #8): median breakage force, N by cohesion in Pa.
@@ -137,6 +142,12 @@ def _failure_fraction(value):
     """crush's failure_fraction: None, or a number in (0, 1] (a ValueError otherwise)."""
     if value is not None and not 0 < _positive("failure_fraction", value) <= 1:
         raise ValueError(f"failure_fraction must be None or in (0, 1], got {value!r}")
+
+
+def _bond_impulses(value):
+    """crush's bond_impulses: one of BOND_IMPULSES_RULES (a ValueError otherwise)."""
+    if value not in BOND_IMPULSES_RULES:
+        raise ValueError(f"bond_impulses must be one of {BOND_IMPULSES_RULES}, got {value!r}")
 
 
 def _vector3(name, value, positive=False):
@@ -179,7 +190,8 @@ class CrushResult:
     load_rate (N/s); seconds (wall) and cpu_seconds of the run; sweeps (total NLGS sweeps).
     first_split_load: the force on the grain at its first split into >= 2 fragments (NaN if none;
     the breakage force when failure_fraction is None); largest_fragment: the largest fragment's
-    fraction of the grain's mass at the end (1 if whole).
+    fraction of the grain's mass at the end (1 if whole). least_norm_unsolved: steps whose
+    least-norm bond impulses did not converge, so that the solver's were read (bond_impulses).
     trace: every ``trace_every`` steps and at every step where the grain's fragments changed,
     columns step, time, load (F), upper (upward reaction on the upper plate), lower (downward
     reaction on the lower plate), displacement (the upper plate's drop), kinetic (KE of the plate
@@ -206,6 +218,7 @@ class CrushResult:
     sweeps: int
     first_split_load: float = math.nan
     largest_fragment: float = 1.0
+    least_norm_unsolved: int = 0
     trace: dict = dataclasses.field(repr=False, default_factory=dict)
 
     def to_dict(self):
@@ -218,7 +231,7 @@ def crush(mesh, cohesion, load_rate=None, *, dt=2e-5, density=2700.0, friction=0
           failure_fraction=None,
           max_steps=None, breaking="status", trace_every=20, row_order_seed=ROW_ORDER_SEED, young_modulus=None,
           max_iterations=MAX_ITERATIONS, max_load_factor=MAX_LOAD_FACTOR, warm_start=WARM_START,
-          rigid_fragments=False):
+          rigid_fragments=False, bond_impulses=BOND_IMPULSES):
     """Crushes a grain between two plates (module docstring: protocol, breakage force, bounds).
 
     mesh: TetMesh in world coordinates (m), used where it is. cohesion: c_n = c_t (Pa).
@@ -240,6 +253,9 @@ def crush(mesh, cohesion, load_rate=None, *, dt=2e-5, density=2700.0, friction=0
     last one's (World.warm_start_scale), "previous" takes them as they are.
     rigid_fragments: the World's rigid-fragment step (an intact grain solved as one rigid body, its
     bonds by a per-grain problem: docs/design.md, Rigid fragments); default False, the coupled step.
+    bond_impulses: which impulses of the rigid bonds the breaking rule reads (BOND_IMPULSES_RULES,
+    World(..., bond_impulses=...)): "solver" (NLGS's) or "least_norm" (the unique least-norm ones
+    with the step's velocities: docs/design.md, Bonds); default BOND_IMPULSES.
     Returns a :class:`CrushResult`.
     """
     from .scenes import grain_crushing
@@ -260,6 +276,7 @@ def crush(mesh, cohesion, load_rate=None, *, dt=2e-5, density=2700.0, friction=0
     if breaking not in ("status", "motion"):
         raise ValueError(f"breaking must be 'status' or 'motion', got {breaking!r}")
     _failure_fraction(failure_fraction)
+    _bond_impulses(bond_impulses)
     if isinstance(trace_every, bool) or not isinstance(trace_every, numbers.Integral) or trace_every < 1:
         raise ValueError(f"trace_every must be an integer >= 1, got {trace_every!r}")
     grain_weight = density * mesh.volume * float(np.linalg.norm(g))
@@ -276,7 +293,8 @@ def crush(mesh, cohesion, load_rate=None, *, dt=2e-5, density=2700.0, friction=0
     world, grain, lower, upper = grain_crushing(
         mesh, cohesion, dt=dt, density=density, friction=friction, plate_half_extents=half, plate_density=plate_density,
         gravity=tuple(g), tolerance=tolerance, max_iterations=max_iterations, breaking=breaking,
-        row_order_seed=row_order_seed, young_modulus=young_modulus, rigid_fragments=bool(rigid_fragments))
+        row_order_seed=row_order_seed, young_modulus=young_modulus, rigid_fragments=bool(rigid_fragments),
+        bond_impulses=bond_impulses)
     scaled = warm_start == "scaled"
     plate_weight = float(world.masses[upper]) * -g[2]
     compensation = plate_weight if compensate_plate_weight else 0.0
@@ -292,7 +310,7 @@ def crush(mesh, cohesion, load_rate=None, *, dt=2e-5, density=2700.0, friction=0
     trace = {k: [] for k in _TRACE_COLUMNS}
     peak = held = 0.0
     split_step, applied_at_split = -1, math.nan
-    unconverged = sweeps = 0
+    unconverged = sweeps = least_norm_unsolved = 0
     worst_error = 0.0
     max_ratio = 0.0
     wall0, cpu0 = time.perf_counter(), time.process_time()
@@ -311,6 +329,7 @@ def crush(mesh, cohesion, load_rate=None, *, dt=2e-5, density=2700.0, friction=0
         k = steps = block["last_step"]
         load = load_rate * k * dt
         unconverged += block["unconverged"]
+        least_norm_unsolved += block["least_norm_unsolved"]
         worst_error = max(worst_error, block["worst_error"])
         sweeps += block["sweeps"]
         peak = max(peak, block["peak_reaction"])
@@ -357,7 +376,7 @@ def crush(mesh, cohesion, load_rate=None, *, dt=2e-5, density=2700.0, friction=0
         dynamic=bool(max_ratio > QUASI_STATIC_FALL), max_kinetic_ratio=max_ratio, censored=censored,
         load_rate=load_rate, seconds=time.perf_counter() - wall0, cpu_seconds=time.process_time() - cpu0,
         sweeps=sweeps, first_split_load=first_split_load, largest_fragment=largest,
-        trace={k: np.asarray(v, dtype=np.int64 if k in ("step", "sweeps") else float) for k, v in trace.items()})
+        least_norm_unsolved=least_norm_unsolved, trace={k: np.asarray(v, dtype=np.int64 if k in ("step", "sweeps") else float) for k, v in trace.items()})
 
 
 def largest_fragment_fraction(labels, masses):
@@ -424,7 +443,7 @@ class CrushingStudy:
     value), so a run is the same whatever other grains or cohesions the study has; False: the
     assembly order), failure_fraction (crush's; None: the first split), young_modulus (Pa:
     elastic-brittle bonds; None: rigid), trace_every (steps), rigid_fragments (the World's
-    rigid-fragment step; False: the coupled step, the default).
+    rigid-fragment step; False: the coupled step, the default), bond_impulses (crush's).
     """
 
     n_grains: int = 15
@@ -453,6 +472,7 @@ class CrushingStudy:
     warm_start: str = WARM_START
     max_iterations: int = MAX_ITERATIONS
     rigid_fragments: bool = False
+    bond_impulses: str = BOND_IMPULSES
 
     def __post_init__(self):
         _check_cohesions(self.cohesions)
@@ -465,6 +485,7 @@ class CrushingStudy:
         _positive("max_load_factor", self.max_load_factor)
         _positive("young_modulus", self.young_modulus, allow_none=True)
         _failure_fraction(self.failure_fraction)
+        _bond_impulses(self.bond_impulses)
         if self.breaking not in ("status", "motion"):
             raise ValueError(f"breaking must be 'status' or 'motion', got {self.breaking!r}")
         if self.warm_start not in WARM_STARTS:
@@ -620,7 +641,7 @@ def study(grains, cohesions, parameters=None, *, workers=None, output=None, prog
                           gravity=p.gravity, tolerance=p.tolerance, breaking=p.breaking, trace_every=p.trace_every,
                           row_order_seed=_run_seed(p.seed, i, c) if p.shuffle_rows else None,
                           young_modulus=p.young_modulus, max_load_factor=p.max_load_factor, warm_start=p.warm_start,
-                          max_iterations=p.max_iterations, rigid_fragments=p.rigid_fragments,
+                          max_iterations=p.max_iterations, rigid_fragments=p.rigid_fragments, bond_impulses=p.bond_impulses,
                           failure_fraction=p.failure_fraction)
             jobs.append((len(jobs), i, j, np.array(g.points), np.array(g.tets), kwargs))
     results = [None] * len(jobs)
