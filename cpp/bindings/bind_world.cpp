@@ -293,7 +293,8 @@ void bind_world(py::module_& m) {
           "warm_start_scale = (load + carried) / (load - rate dt + carried). Stops after a step where bond "
           "points broke when stop_on_break. No ConvergenceWarning: unconverged steps are counted. Returns "
           "last_step (the last k run), unconverged, worst_error, sweeps, peak_reaction (largest reaction on "
-          "the body against direction, N, floored at 0), broken_points (of the last step) and kinetic_bound: "
+          "the body against direction, N, floored at 0), broken_points (of the last step), least_norm_unsolved "
+          "(steps whose least-norm bond impulses did not converge, World(..., bond_impulses='least_norm')) and kinetic_bound: "
           "after the last step, an upper bound on kinetic_energy(kinetic_bodies) (J) whatever the order of its "
           "sums (KE + 1e-9 x (sum m v^2 + I_max w^2) / 2; 0 without kinetic_bodies).")
       .def("reaction", &World::reaction, py::arg("body"), "Total contact force on a body over the last step (N).")

@@ -457,10 +457,9 @@ void StickPolish::cone_least_norm(std::vector<ContactRow>& rows, const std::vect
     }
     return value;
   };
-  // Solved when every point's velocity under the bodies' velocity change (rest: v = -M^-1 g, the
-  // bodies' velocities with r; keep_velocities: -g, the change from the set's present impulses)
-  // is within `speed`.
-  const auto at_rest = [&](const Eigen::VectorXd& grad) {
+  // The largest velocity of a point under the bodies' velocity change (rest: v = -M^-1 g, the
+  // bodies' velocities with r; keep_velocities: -g, the change from the set's present impulses).
+  const auto worst_speed = [&](const Eigen::VectorXd& grad) {
     std::vector<Vec6> u(m);
     for (int i = 0; i < m; ++i) {
       if (keep_velocities) {
@@ -470,25 +469,36 @@ void StickPolish::cone_least_norm(std::vector<ContactRow>& rows, const std::vect
       const InverseMass& mi = inv[bodies[i]];
       u[i] << -mi.linear.cwiseProduct(grad.segment<3>(6 * i)), -(mi.angular * grad.segment<3>(6 * i + 3));
     }
+    double worst = 0;
     for (std::size_t i = 0; i < np; ++i) {
       Vec3 w = Vec3::Zero();
       const Jac& A = keep_velocities ? va_[i] : Ja[i];
       const Jac& B = keep_velocities ? vb_[i] : Jb[i];
       if (ia[i] >= 0) w += A * u[ia[i]];
       if (ib[i] >= 0) w += B * u[ib[i]];
-      if (!(w.squaredNorm() <= speed * speed)) return false;
+      const double w2 = w.squaredNorm();
+      if (!std::isfinite(w2)) return double(INFINITY);
+      worst = std::max(worst, w2);
+      if (!(worst <= speed * speed) && !keep_velocities) break;  // rest: only whether it is within speed
     }
-    return true;
+    return std::sqrt(worst);
   };
+  // Solved when that velocity is within `speed`; least_norm also where it stalls (less than
+  // halved by an iteration) within stalled_factor x speed, or ends there.
+  const double accept = keep_velocities ? stalled_factor * speed : speed;
+  double last_worst = INFINITY;
   // The derivatives D are computed only where a Newton iteration needs them.
   double value = evaluate(y, r, nullptr, status, g);
   std::vector<Mat6> dblock(m), oblock;
-  for (int it = 0; it <= max_newton; ++it) {
-    if (at_rest(g)) {
+  const int iterations = keep_velocities ? max_newton_least_norm : max_newton;
+  for (int it = 0; it <= iterations; ++it) {
+    const double worst = worst_speed(g);
+    if (worst <= speed || (worst <= accept && (it == iterations || worst > 0.5 * last_worst))) {
       result.converged = true;
       break;
     }
-    if (it == max_newton) break;
+    last_worst = worst;
+    if (it == iterations) break;
     result.rounds = it + 1;
     if (it == 0) {
       make_pattern();

@@ -67,8 +67,9 @@ class StickPolish {
   // max_y b.y - sum (|w|^2 - |w - P_K(w)|^2) / 2, w = J_S y. Solved when the velocity change that
   // the new impulses make at every point is within `speed`; then each point's status is stick
   // where it is more than `boundary` x shift inside its cone, else slide (open at the apex, the
-  // tension limit), its impulse set and v changed by the (within `speed`) difference. Not
-  // solved (applied = false): nothing changed.
+  // tension limit), its impulse set and v changed by the (within `speed`) difference; also where
+  // Newton stalls (an iteration less than halves that velocity) within stalled_factor x `speed`.
+  // Not solved (applied = false): nothing changed.
   PolishResult least_norm(std::vector<ContactRow>& rows, const std::vector<int>& set, std::vector<Vec6>& v,
                           const std::vector<InverseMass>& inv, double speed, double boundary);
 
@@ -102,6 +103,11 @@ class StickPolish {
   static constexpr int max_newton = 40;  // rest: Newton iterations at most
   static constexpr double rest_speed_factor = 1e-6;  // rest: point velocities within this x open_speed
   static constexpr double regularization = 1e-9;      // rest: added to the Jacobi-scaled Newton matrix's diagonal
+  static constexpr double stalled_factor = 10;  // least_norm: a stalled Newton is accepted within this x speed
+  // least_norm: Newton iterations at most (from the last step's y it converges in a few; where it
+  // does not, the set has no strictly feasible point, the dual's optimum is at infinity, and the
+  // solver's impulses are kept)
+  static constexpr int max_newton_least_norm = 15;
   // The closed points touching only bodies they lock (`stick`), with the loaded points of open
   // gaps beside them released; false where the polish is not applicable (see polish).
   bool prepare(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const std::vector<InverseMass>& inv,

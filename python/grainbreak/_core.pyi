@@ -26,9 +26,9 @@ class World:
     """
     Bodies, contacts and the Moreau-Jean time step (MODEL.md §2-§6).
     """
-    def __init__(self, dt: typing.SupportsFloat | typing.SupportsIndex, gravity: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"] = ..., theta: typing.SupportsFloat | typing.SupportsIndex = 0.5, friction: typing.SupportsFloat | typing.SupportsIndex = 0.3, alert: typing.Any = None, tolerance: typing.SupportsFloat | typing.SupportsIndex = 0.0001, max_iterations: typing.SupportsInt | typing.SupportsIndex = 1000, breaking: str = 'status', criterion: str = 'siconos', reference_speed: typing.Any = None, polish: bool = False, rigid_fragments: bool = False) -> None:
+    def __init__(self, dt: typing.SupportsFloat | typing.SupportsIndex, gravity: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"] = ..., theta: typing.SupportsFloat | typing.SupportsIndex = 0.5, friction: typing.SupportsFloat | typing.SupportsIndex = 0.3, alert: typing.Any = None, tolerance: typing.SupportsFloat | typing.SupportsIndex = 0.0001, max_iterations: typing.SupportsInt | typing.SupportsIndex = 1000, breaking: str = 'status', criterion: str = 'siconos', reference_speed: typing.Any = None, polish: bool = False, rigid_fragments: bool = False, bond_impulses: str = 'solver') -> None:
         """
-        dt: step (s); gravity (m/s^2); theta in [1/2, 1]; friction: default Coulomb coefficient; alert: detection distance (m), default 5% of the median body radius; tolerance, max_iterations (sweeps) and criterion of the NLGS solver (MODEL.md §6): 'siconos' (the default: Siconos' normalised error) or 'velocity' (every point's velocity residual <= tolerance x V, V = reference_speed, default |g| dt, or without gravity the largest body speed); breaking: when an intact bond point breaks, 'status' (its converged status is not stick: LMGC90's rule, the default) or 'motion' (also the bodies separate or slip there) (MODEL.md §5); polish: try the stick polish where a step's error is above tolerance (NLGS only: one sparse solve that brings bodies locked by their closed contacts to rest, kept where it lowers the error; docs/design.md); rigid_fragments: solve every fragment of >= 2 free bodies as one rigid body and its bonds from a per-fragment problem (docs/design.md, Rigid fragments; default False: the coupled step).
+        dt: step (s); gravity (m/s^2); theta in [1/2, 1]; friction: default Coulomb coefficient; alert: detection distance (m), default 5% of the median body radius; tolerance, max_iterations (sweeps) and criterion of the NLGS solver (MODEL.md §6): 'siconos' (the default: Siconos' normalised error) or 'velocity' (every point's velocity residual <= tolerance x V, V = reference_speed, default |g| dt, or without gravity the largest body speed); breaking: when an intact bond point breaks, 'status' (its converged status is not stick: LMGC90's rule, the default) or 'motion' (also the bodies separate or slip there) (MODEL.md §5); polish: try the stick polish where a step's error is above tolerance (NLGS only: one sparse solve that brings bodies locked by their closed contacts to rest, kept where it lowers the error; docs/design.md); rigid_fragments: solve every fragment of >= 2 free bodies as one rigid body and its bonds from a per-fragment problem (docs/design.md, Rigid fragments; default False: the coupled step); bond_impulses: which impulses of the intact rigid bond points the breaking rule reads, 'solver' (NLGS's, the default) or 'least_norm' (at the points that do not move, the unique impulses of least sum |r|^2 / (c_n S dt) in their Mohr-Coulomb cones with the step's body velocities: a decision independent of the solver's path; docs/design.md, Bonds).
         """
     def __len__(self) -> int:
         ...
@@ -120,7 +120,7 @@ class World:
         """
     def step_ramp(self, body: typing.SupportsInt | typing.SupportsIndex, rate: typing.SupportsFloat | typing.SupportsIndex, first: typing.SupportsInt | typing.SupportsIndex, last: typing.SupportsInt | typing.SupportsIndex, direction: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"] = ..., offset: typing.Annotated[numpy.typing.ArrayLike, numpy.float64, "[3, 1]"] = ..., carried: typing.SupportsFloat | typing.SupportsIndex = 0.0, scale_warm_start: bool = True, stop_on_break: bool = True, kinetic_bodies: list[typing.SupportsInt | typing.SupportsIndex] = []) -> dict:
         """
-        Steps a linear force ramp on one body (force_ramp.hpp): before ramp step k = first ... last the body gets force offset + (rate k dt) direction (N), and with scale_warm_start (k > 1) warm_start_scale = (load + carried) / (load - rate dt + carried). Stops after a step where bond points broke when stop_on_break. No ConvergenceWarning: unconverged steps are counted. Returns last_step (the last k run), unconverged, worst_error, sweeps, peak_reaction (largest reaction on the body against direction, N, floored at 0), broken_points (of the last step) and kinetic_bound: after the last step, an upper bound on kinetic_energy(kinetic_bodies) (J) whatever the order of its sums (KE + 1e-9 x (sum m v^2 + I_max w^2) / 2; 0 without kinetic_bodies).
+        Steps a linear force ramp on one body (force_ramp.hpp): before ramp step k = first ... last the body gets force offset + (rate k dt) direction (N), and with scale_warm_start (k > 1) warm_start_scale = (load + carried) / (load - rate dt + carried). Stops after a step where bond points broke when stop_on_break. No ConvergenceWarning: unconverged steps are counted. Returns last_step (the last k run), unconverged, worst_error, sweeps, peak_reaction (largest reaction on the body against direction, N, floored at 0), broken_points (of the last step), least_norm_unsolved (steps whose least-norm bond impulses did not converge, World(..., bond_impulses='least_norm')) and kinetic_bound: after the last step, an upper bound on kinetic_energy(kinetic_bodies) (J) whatever the order of its sums (KE + 1e-9 x (sum m v^2 + I_max w^2) / 2; 0 without kinetic_bodies).
         """
     @property
     def alert(self) -> float:
@@ -128,6 +128,11 @@ class World:
     @property
     def angular_velocities(self) -> typing.Annotated[numpy.typing.NDArray[numpy.float64], "[m, 3]"]:
         ...
+    @property
+    def bond_impulses(self) -> str:
+        """
+        Which bond impulses the breaking rule reads: 'solver' or 'least_norm'.
+        """
     @property
     def breaking(self) -> str:
         """

@@ -168,6 +168,10 @@ def add_crush_parser(sub):
     crush.add_argument("--tolerance", type=float, help=f"NLGS tolerance (default {crushing.DEFAULT_TOLERANCE:g})")
     crush.add_argument("--rule", choices=("status", "motion"), help="bond breaking rule (default status: LMGC90's)")
     crush.add_argument("--young-modulus", type=float, help="Pa: elastic-brittle bonds instead of rigid ones")
+    crush.add_argument("--bond-impulses", choices=crushing.BOND_IMPULSES_RULES,
+                       help="which impulses of the rigid bonds the breaking rule reads: solver (NLGS's, which depend "
+                            "on its path) or least_norm (the unique least-norm ones with the step's velocities; "
+                            f"default {crushing.BOND_IMPULSES})")
     crush.add_argument("--fixed-row-order", action="store_true",
                        help="solve each step's rows in assembly order (earlier versions) instead of the default "
                             "seeded random order drawn per run from (seed, grain, cohesion)")
@@ -187,7 +191,7 @@ def run_crush(args):
     overrides = {}
     for key, name in (("grains", "n_grains"), ("seed", "seed"), ("subgrains", "n_subgrains"), ("rate", "rate_coefficient"),
                       ("fixed_rate", "fixed_load_rate"), ("dt", "dt"), ("tolerance", "tolerance"), ("rule", "breaking"),
-                      ("young_modulus", "young_modulus")):
+                      ("young_modulus", "young_modulus"), ("bond_impulses", "bond_impulses")):
         value = getattr(args, key)
         if value is not None:
             overrides[name] = value
