@@ -319,6 +319,10 @@ def test_bad_input_is_named(grains, tmp_path):
             crushing.crush(mesh, 1e5, failure_fraction=bad)
     with pytest.raises(ValueError, match="warm_start must be one of"):
         crushing.crush(mesh, 1e5, warm_start="extrapolated")
+    with pytest.raises(ValueError, match="bond_impulses must be one of"):
+        crushing.crush(mesh, 1e5, bond_impulses="minimal")
+    with pytest.raises(ValueError, match="bond_impulses must be one of"):
+        crushing.CrushingStudy(bond_impulses="minimal")
     with pytest.raises(ValueError, match="failure_fraction"):
         crushing.CrushingStudy(failure_fraction=1.5)
     with pytest.raises(ValueError, match="warm_start must be one of"):
