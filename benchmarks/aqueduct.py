@@ -1,10 +1,11 @@
 """LMGC90's Aqueduc_PR (321 polyhedra on a plane) with LMGC90's settings, beside LMGC90's figures.
 
     .venv/bin/python benchmarks/aqueduct.py [--steps 2400] [--repeats 1] [--tolerance T] [--exact]
-        [--criterion velocity|siconos] [--polish] [--no-still-pairs]
+        [--criterion velocity|siconos] [--polish|--no-polish] [--no-still-pairs]
 
-``--polish`` turns on the stick polish (docs/design.md) and prints how many steps kept one and its
-factorisations per step; ``--no-still-pairs`` turns off the reuse of still pairs' narrow phase and
+With no flag the World's defaults (criterion "velocity", stick polish on: docs/design.md,
+Stillness); ``--criterion siconos --no-polish`` gives the defaults before them. It prints how many
+steps kept a stick polish and its factorisations per step; ``--no-still-pairs`` turns off the reuse of still pairs' narrow phase and
 rows (World.reuse_still_pairs; exact, so only the time changes).
 Prints ms per step (wall and CPU: process time), contacts and sweeps per step, ns per contact-point update, the detection and
 solver shares, and how still the structure stays (issue 11): the largest block displacement and
@@ -83,11 +84,11 @@ def exact_penetration(world, pairs):
     return deepest
 
 
-def run(path, steps, tolerance=None, exact=False, criterion=None, max_iterations=None, polish=False,
+def run(path, steps, tolerance=None, exact=False, criterion=None, max_iterations=None, polish=None,
         still_pairs=True):
     overrides = {} if tolerance is None else {"tolerance": tolerance, "max_iterations": 100_000}
-    if polish:
-        overrides["polish"] = True
+    if polish is not None:
+        overrides["polish"] = polish
     if criterion is not None:
         overrides["criterion"] = criterion
     if max_iterations is not None:
@@ -149,10 +150,11 @@ def main(argv=None):
     parser.add_argument("--tolerance", type=float, default=None,
                         help="the World's tolerance (default: the scene's, as scenes.load_npz reads it)")
     parser.add_argument("--criterion", choices=["velocity", "siconos"], default=None,
-                        help="the World's stopping criterion (default: the World's, 'siconos')")
+                        help="the World's stopping criterion (default: the World's, 'velocity')")
     parser.add_argument("--max-iterations", type=int, default=None,
                         help="sweep limit (default: the scene's, or 100 000 with --tolerance)")
-    parser.add_argument("--polish", action="store_true", help="the stick polish on (docs/design.md)")
+    parser.add_argument("--polish", action=argparse.BooleanOptionalAction, default=None,
+                        help="the stick polish on or off (default: the World's, on; docs/design.md)")
     parser.add_argument("--no-still-pairs", action="store_true",
                         help="no reuse of still pairs' narrow phase and rows (World.reuse_still_pairs = False)")
     parser.add_argument("--exact", action="store_true", help="also the exact (separating-axis) penetration at the end")
@@ -163,7 +165,8 @@ def main(argv=None):
     runs = [r for r, _ in outcomes]
     med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
     tolerance = "scene default" if args.tolerance is None else f"{args.tolerance:g}"
-    tolerance += f", criterion {args.criterion or 'default'}" + (", polish" if args.polish else "")
+    tolerance += f", criterion {args.criterion or 'default'}"
+    tolerance += {None: ", polish default", True: ", polish", False: ", no polish"}[args.polish]
     tolerance += ", no still pairs" if args.no_still_pairs else ""
     print(f"aqueduct: {args.steps} steps, tolerance {tolerance}, median of {args.repeats} runs "
           "(shared machine: times are contended, sweeps are not)")

@@ -5,12 +5,12 @@
 
 The long versions of tests/test_stability.py, on the scene builders of grainbreak.scenes:
 
-- tower: 20 boxes (0.1 m) on a plane at the defaults (dt 1e-3): drift below 1e-6 of a box size
-  over 10^4 steps, every step converged (issue 11's target); also with the velocity criterion and
-  the stick polish;
+- tower: 20 boxes (0.1 m) on a plane at the defaults (dt 1e-3; velocity criterion, stick polish):
+  drift below 1e-6 of a box size over 10^4 steps, every step converged (issue 11's target); also
+  with Siconos' criterion and no polish (the defaults before them);
 - pyramid: 210 cubes, base 20, at the defaults: the same drift measure (target 1e-6 of a size, the
-  tower's) and the test's "stands" criterion (1e-3 of a size); also with the velocity criterion
-  and the stick polish;
+  tower's) and the test's "stands" criterion (1e-3 of a size); also with Siconos' criterion and
+  no polish;
 - overlap: 27 cubes overlapping by 25 %: kinetic energy never above what gravity released plus
   1e-6 M g L (the push-out injects nothing, MODEL.md §4), overlaps kept;
 - dt: the drop scene for 1 s at dt 1e-4 ... 1 s: finite states, bodies left in the box, deepest
@@ -90,18 +90,18 @@ def drift_rows(case, world, bodies, size, steps, variant="defaults"):
 def case_tower(scale):
     world, boxes = scenes.box_stack(20)
     rows = drift_rows("tower of 20 boxes", world, boxes, 0.1, int(10_000 * scale))
-    # The stick polish (docs/design.md) with the velocity criterion it is measured with.
-    world, boxes = scenes.box_stack(20, criterion="velocity", polish=True)
+    # The defaults before the velocity criterion and the stick polish (docs/design.md, Stillness).
+    world, boxes = scenes.box_stack(20, criterion="siconos", polish=False)
     return rows + drift_rows("tower of 20 boxes", world, boxes, 0.1, int(10_000 * scale),
-                             "criterion velocity, stick polish")
+                             "criterion siconos, no polish")
 
 
 def case_pyramid(scale):
     world, boxes = scenes.box_pyramid(20)
     rows = drift_rows("pyramid of 210 boxes (base 20)", world, boxes, 0.1, int(10_000 * scale))
-    world, boxes = scenes.box_pyramid(20, criterion="velocity", polish=True)
+    world, boxes = scenes.box_pyramid(20, criterion="siconos", polish=False)
     return rows + drift_rows("pyramid of 210 boxes (base 20)", world, boxes, 0.1, int(10_000 * scale),
-                             "criterion velocity, stick polish")
+                             "criterion siconos, no polish")
 
 
 def case_overlap(scale):

@@ -38,8 +38,9 @@ def test_motion_rule_tension_breaks_within_one_increment_of_cn_times_area(cells)
     its total strength c_n A whatever impulse distribution NLGS picks. The status rule (the
     default) gives no such guarantee: see test_status_rule_tension_guarantees."""
     cn = 2e4
+    # Siconos' criterion: the motion rule's threshold 10 x tolerance x scale was calibrated on its scale (docs/design.md, Stillness)
     world, lower, upper, interface = scenes.bonded_blocks(SIZE, cohesion_n=cn, cells=cells, tolerance=1e-10,
-                                                          max_iterations=20000, breaking="motion")
+                                                          max_iterations=20000, breaking="motion", criterion="siconos")
     assert world.breaking == "motion"
     # Each tetrahedron is pulled at its own centroid: locking rotations keeps the test pure tension.
     lock_rotations(world, upper)

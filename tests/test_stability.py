@@ -39,11 +39,9 @@ def test_friction_ramp_each_box_sticks_or_slides_as_tan_theta_against_mu():
             assert abs(moved[1]) < 1e-12 and abs(moved[2]) < 1e-12
 
 
-@pytest.mark.parametrize("mass_ratio, method", [
-    (1e3, "hybrid"), (1e-3, "hybrid"), (1e-3, "nlgs"),
-    pytest.param(1e3, "nlgs", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured: plain NLGS stalls on the heavy plate at step 1 (error 2e-4 after 20 000 sweeps, "
-        "tolerance 1e-8); the hybrid solver converges")))])
+# (1e3, "nlgs") was a strict xfail under Siconos' criterion without the polish (NLGS stalled on the
+# heavy plate at step 1: error 2e-4 after 20 000 sweeps); at the defaults rest holds the plate.
+@pytest.mark.parametrize("mass_ratio, method", [(1e3, "hybrid"), (1e-3, "hybrid"), (1e-3, "nlgs"), (1e3, "nlgs")])
 def test_mass_ratio_plate_on_tetrahedra_rests_with_the_hand_reaction(mass_ratio, method):
     """A plate mass_ratio times as heavy as the three tetrahedra it rests on (1e3: heavy plate on
     light grains; 1e-3: the reverse): after 2 000 steps at rest the floor carries the total weight
@@ -206,7 +204,8 @@ def test_cohesions_from_1_pa_to_1e9_pa_in_one_scene_break_as_each_alone():
 @pytest.mark.parametrize("tolerance", [1e-6, pytest.param(1e-4, marks=pytest.mark.xfail(strict=True, reason=(
     "measured at the default tolerance 1e-4: the 1e9 Pa pair breaks at step 20 (one point), one step early: the "
     "Siconos measure is relative to the free velocity (3.4e4 m/s here), so the 'stuck' pair creeps at 0.2-0.7 m/s "
-    "and its points reach the cone; every pair up to 1e8 Pa breaks at step 21 with its 3 points")))])
+    "and its points reach the cone; every pair up to 1e8 Pa breaks at step 21 with its 3 points. The same at the "
+    "velocity criterion (the default): without gravity its V is the largest free speed, the same scene-wide scale")))])
 def test_each_cohesion_breaks_when_the_pull_first_exceeds_cn_a(tolerance):
     """Hand value: pulled by F = c_n A n / 20.5 (c_t = 100 c_n), a face whose normal impulses are
     determinate breaks in tension at the first step with F > c_n A, n = 21, all 3 points at once."""

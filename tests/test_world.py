@@ -205,12 +205,21 @@ def test_fixed_pairs_are_never_tested_and_free_bodies_pay_nothing_without_gravit
 
 
 def test_determinism_state_hash():
+    """Two runs of a drop at the defaults end bit-identical, unconverged steps included (at the
+    velocity criterion's 1e-4 x |g| h, 4 of the 1 500 steps of this moving scene reach the
+    1 000-sweep limit, docs/design.md, Stillness: they are part of what must repeat)."""
     def run():
         w, _ = scenes.drop(n_tetrahedra=6, n_boxes=4, seed=11)
-        w.step(1500)
+        unconverged = []
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", grainbreak.ConvergenceWarning)
+            for _ in range(1500):
+                w.step()
+                if not w.solver_stats["converged"]:
+                    unconverged.append((w.step_count, w.solver_stats["error"]))
         state = np.concatenate([w.positions.ravel(), w.orientations.ravel(), w.velocities.ravel(),
                                 w.angular_velocities.ravel()])
-        return hashlib.sha256(state.tobytes()).hexdigest(), w.solver_stats["contacts"]
+        return hashlib.sha256(state.tobytes()).hexdigest(), w.solver_stats["contacts"], unconverged
 
     first, second = run(), run()
     assert first == second
@@ -285,13 +294,22 @@ class TestBadInput:
                 call()
 
     def test_nan_in_solver_names_the_step(self):
-        w = grainbreak.World(1e-3)
+        # Siconos' criterion: the velocity error of a 1e-303 kg box overflows from step 1 (checked below); this
+        # part needs the NaN of the force at step 3
+        w = grainbreak.World(1e-3, criterion="siconos")
         w.add_box((0, 0, -0.5), (1, 1, 0.5), fixed=True)
         box = w.add_box((0, 0, 0.05), (0.05, 0.05, 0.05), density=1e-300)
         w.step(2)
         w.apply_force(box, (0, 0, -1e300))
         with pytest.raises(FloatingPointError, match="step 3"):
             w.step(5)
+        # At the defaults the overflow is named at step 1 (the velocity error once skipped a non-finite point,
+        # and a polish whose velocities overflowed then looked like an improvement and was kept)
+        w = grainbreak.World(1e-3)
+        w.add_box((0, 0, -0.5), (1, 1, 0.5), fixed=True)
+        w.add_box((0, 0, 0.05), (0.05, 0.05, 0.05), density=1e-300)
+        with pytest.raises(FloatingPointError, match="step 1"):
+            w.step()
 
     def test_unconverged_step_is_reported(self):
         w, _ = scenes.box_stack(4, tolerance=1e-14, max_iterations=1)
@@ -331,7 +349,9 @@ class TestVelocityCriterion:
 
 
 def test_set_solver_takes_either_setting_alone():
-    w = grainbreak.World(1e-3, tolerance=1e-4, max_iterations=50)
+    # Siconos' criterion, no polish: the test needs unconverged steps (rest solves this box in one sweep, and the
+    # velocity criterion's round-off floor accepts tolerance 1e-300)
+    w = grainbreak.World(1e-3, tolerance=1e-4, max_iterations=50, criterion="siconos", polish=False)
     w.add_box((0, 0, -0.5), (2, 2, 0.5), fixed=True)
     w.add_box((0, 0, 0.1), (0.1, 0.1, 0.1), density=1000.0)
     w.set_solver(max_iterations=1)

@@ -93,19 +93,20 @@ void bind_world(py::module_& m) {
            }),
            py::arg("dt"), py::arg("gravity") = Vec3(0, 0, -9.81), py::arg("theta") = 0.5, py::arg("friction") = 0.3,
            py::arg("alert") = py::none(), py::arg("tolerance") = 1e-4, py::arg("max_iterations") = 1000,
-           py::arg("breaking") = "status", py::arg("criterion") = "siconos", py::arg("reference_speed") = py::none(),
-           py::arg("polish") = false,
+           py::arg("breaking") = "status", py::arg("criterion") = "velocity", py::arg("reference_speed") = py::none(),
+           py::arg("polish") = true,
            py::arg("rigid_fragments") = false,
            "dt: step (s); gravity (m/s^2); theta in [1/2, 1]; friction: default Coulomb coefficient; "
            "alert: detection distance (m), default 5% of the median body radius; tolerance, "
-           "max_iterations (sweeps) and criterion of the NLGS solver (MODEL.md §6): 'siconos' (the "
-           "default: Siconos' normalised error) or 'velocity' (every point's velocity residual <= "
-           "tolerance x V, V = reference_speed, default |g| dt, or without gravity the largest body speed); "
+           "max_iterations (sweeps) and criterion of the NLGS solver (MODEL.md §6): 'velocity' (the "
+           "default: every point's velocity residual <= tolerance x V, V = reference_speed, default |g| dt, "
+           "or without gravity the largest body speed) or 'siconos' (Siconos' normalised error, the fclib "
+           "measure); "
            "breaking: when an intact bond point breaks, 'status' (its converged status is not stick: "
            "LMGC90's rule, the default) or 'motion' (also the bodies separate or slip there) (MODEL.md §5); "
-           "polish: try the stick polish where a step's error is above tolerance (NLGS only: one sparse "
-           "solve that brings bodies locked by their closed contacts to rest, kept where it lowers the error; "
-           "docs/design.md); "
+           "polish: the stick polish and rest (default True; NLGS only, not where a row is a bond point: "
+           "a sparse solve that brings bodies locked by their closed contacts to rest, kept where it lowers "
+           "the error; docs/design.md, Stillness); "
            "rigid_fragments: solve every fragment of >= 2 free bodies as one rigid body and its bonds from "
            "a per-fragment problem (docs/design.md, Rigid fragments; default False: the coupled step).")
       .def_property_readonly("rigid_fragments", [](const World& w) { return w.settings().rigid_fragments; },

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cfloat>
 #include <cmath>
+#include <limits>
 
 #include <Eigen/Cholesky>
 
@@ -98,6 +99,13 @@ double velocity_error(const std::vector<ContactRow>& rows, const std::vector<Vec
     // Round-off floor: 64 epsilon of the point's carried speeds (their sum is at most twice the
     // root of their squares), over the tolerance.
     const double row_V2 = std::max(V2, floor2 * point_speed2);
+    // A point of non-finite velocity or error makes the error NaN (the comparison below would skip
+    // it: a polish that overflowed a body's velocity then looked like an improvement).
+    if (!std::isfinite(e2) || !std::isfinite(point_speed2)) {
+      if (scale_out) *scale_out = std::sqrt(V2);
+      if (worst_out) *worst_out = int(k);
+      return std::numeric_limits<double>::quiet_NaN();
+    }
     if (e2 > worst * row_V2) {
       worst = row_V2 > 0 ? e2 / row_V2 : INFINITY;
       worst_V2 = row_V2;

@@ -86,9 +86,10 @@ enum class SolverMethod : int8_t { nlgs = 0, hybrid = 1 };
 enum class StopCriterion : int8_t {
   // Every point's natural-map residual in velocity units, |W_nn r~ - P_K(W_nn r~ - u~)| (zero
   // exactly when the point obeys its law), at most tolerance x velocity_scale: a bound on each
-  // point's velocity error. Opt-in (docs/design.md: its cost on the aqueduct).
+  // point's velocity error. The default (with the stick polish: docs/design.md, Stillness).
   velocity,
-  // Siconos' fc3d_compute_error: sqrt(sum |e|^2) / max(|q|, |r|, |u|). The default.
+  // Siconos' fc3d_compute_error: sqrt(sum |e|^2) / max(|q|, |r|, |u|): fclib problems, and the
+  // experiments calibrated with it (crushing, oedometer, studies) name it.
   siconos,
 };
 
@@ -97,14 +98,14 @@ struct NlgsSettings {
   double tolerance = 1e-4;   // on the error of `criterion`
   int max_iterations = 1000;  // sweeps (hybrid: sweeps and Newton iterations)
   SolverMethod method = SolverMethod::nlgs;
-  StopCriterion criterion = StopCriterion::siconos;
+  StopCriterion criterion = StopCriterion::velocity;
   double velocity_scale = 0;  // V, m/s, of the velocity criterion (a World sets it each step)
   // Stick polish (stick_polish.hpp, docs/design.md) tried where the error is above tolerance:
   // after the first sweep, then after sweeps 2, 4, 8, ...; kept only where it lowers the error;
-  // its rest also on converged steps (see solve_nlgs). Opt-in: it brings a static structure to
-  // rest (the aqueduct: still from t = 0 at 1 sweep per step), but it changes the solution path of
-  // every scene without bonds (docs/design.md, Stillness).
-  bool polish = false;
+  // its rest also on converged steps (see solve_nlgs). On by default: it brings a static structure
+  // to rest (the aqueduct: still from t = 0 at 1 sweep per step); not applicable where a row is a
+  // bond point or has a compliance, nor in the hybrid solver (docs/design.md, Stillness).
+  bool polish = true;
 };
 
 struct NlgsResult {

@@ -221,7 +221,7 @@ def add_oedometer_parsers(sub):
     """The ``oedometer`` and ``plot`` subcommands (paper §4)."""
     import dataclasses
 
-    from .oedometer import CONTROLS, HELP, PRESETS, SUBGRAIN_MASSES, OedometerParameters
+    from .oedometer import CONTROLS, CRITERIA, HELP, PRESETS, SUBGRAIN_MASSES, OedometerParameters
 
     oed = sub.add_parser("oedometer", help="oedometric compression of breakable grains (paper §4, Figs. 4-9)",
                          description="Deposits a sample of breakable grains, compresses it for each cohesion (one "
@@ -248,8 +248,8 @@ def add_oedometer_parsers(sub):
             oed.add_argument(flag, type=type(value[0]), nargs=2, default=None, help=meaning)
         elif isinstance(value, bool):
             oed.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=meaning)
-        elif f.name in ("control", "criterion", "solver_method", "subgrain_mass"):
-            choices = {"control": CONTROLS, "criterion": ("siconos", "velocity"),
+        elif f.name in ("control", "criterion", "deposition_criterion", "solver_method", "subgrain_mass"):
+            choices = {"control": CONTROLS, "criterion": CRITERIA, "deposition_criterion": CRITERIA,
                        "solver_method": ("nlgs", "hybrid"), "subgrain_mass": SUBGRAIN_MASSES}[f.name]
             oed.add_argument(flag, choices=choices, default=None, help=meaning)
         elif f.name in ("breaking", "fractal_dimension", "young_modulus", "reference_speed"):

@@ -99,6 +99,13 @@ REFERENCE_SIZE = 0.04
 PLATE_DENSITY = 10.0
 #: Default NLGS tolerance of a crush (MODEL.md §6 error).
 DEFAULT_TOLERANCE = 1e-6
+#: Stopping criterion of a crush's NLGS solves (MODEL.md §6): Siconos' normalised error, with which
+#: DEFAULT_TOLERANCE was calibrated and Fig. 3 produced; named here because the World's default is now
+#: the velocity criterion (docs/design.md, Stillness).
+CRITERION = "siconos"
+#: The World's stick polish in a crush: off, as Fig. 3 was produced (a bonded grain's rows make it not
+#: applicable while a bond point is active; the World's default is on).
+POLISH = False
 #: Default max_steps: enough for the load to reach MAX_LOAD_FACTOR x c d^2 (+ the grain's weight).
 MAX_LOAD_FACTOR = 20.0
 #: Kinetic energy bound of a quasi-static run, as a fraction of F_ref x d (see the module docstring).
@@ -108,6 +115,8 @@ KINETIC_CHECK_EVERY = 10
 #: Warm starts of a crush (crush's warm_start) and the default.
 WARM_STARTS = ("scaled", "previous")
 WARM_START = "scaled"
+#: NLGS stopping criteria a World offers (MODEL.md §6).
+CRITERIA = ("siconos", "velocity")
 #: Sweep limit of a crush's NLGS solves (unconverged steps are counted, not warned). A step that
 #: reaches it has stalled near 1.05 x the tolerance (measured: the error after 100, 300, 1000, 2000
 #: and 5000 sweeps was the same to 2 %); 5000 instead cost 2 x the CPU (docs/design.md, Crushing).
@@ -123,6 +132,14 @@ PAPER_VALUES = {1e3: 13.0, 1e7: 1500.0}
 LMGC90_MEDIANS = {1e3: 0.08, 1e4: 41.0, 1e5: 593.0, 1e6: 5125.0, 1e7: 32534.0}
 
 _TRACE_COLUMNS = ("step", "time", "load", "upper", "lower", "displacement", "kinetic", "largest", "error", "sweeps")
+
+
+def _solver_settings(criterion, polish):
+    """ValueError naming the parameter unless criterion is a World's and polish a bool."""
+    if criterion not in CRITERIA:
+        raise ValueError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
+    if not isinstance(polish, (bool, np.bool_)):
+        raise ValueError(f"polish must be True or False, got {polish!r}")
 
 
 def _positive(name, value, allow_none=False):
@@ -218,7 +235,7 @@ def crush(mesh, cohesion, load_rate=None, *, dt=2e-5, density=2700.0, friction=0
           failure_fraction=None,
           max_steps=None, breaking="status", trace_every=20, row_order_seed=ROW_ORDER_SEED, young_modulus=None,
           max_iterations=MAX_ITERATIONS, max_load_factor=MAX_LOAD_FACTOR, warm_start=WARM_START,
-          rigid_fragments=False):
+          rigid_fragments=False, criterion=CRITERION, polish=POLISH):
     """Crushes a grain between two plates (module docstring: protocol, breakage force, bounds).
 
     mesh: TetMesh in world coordinates (m), used where it is. cohesion: c_n = c_t (Pa).
@@ -240,6 +257,8 @@ def crush(mesh, cohesion, load_rate=None, *, dt=2e-5, density=2700.0, friction=0
     last one's (World.warm_start_scale), "previous" takes them as they are.
     rigid_fragments: the World's rigid-fragment step (an intact grain solved as one rigid body, its
     bonds by a per-grain problem: docs/design.md, Rigid fragments); default False, the coupled step.
+    criterion, polish: the World's stopping criterion ("siconos" or "velocity") and stick polish
+    (defaults CRITERION and POLISH: Siconos' error, no polish, the settings of Fig. 3).
     Returns a :class:`CrushResult`.
     """
     from .scenes import grain_crushing
@@ -273,10 +292,12 @@ def crush(mesh, cohesion, load_rate=None, *, dt=2e-5, density=2700.0, friction=0
         young_modulus = _positive("young_modulus", young_modulus)
     if warm_start not in WARM_STARTS:
         raise ValueError(f"warm_start must be one of {WARM_STARTS}, got {warm_start!r}")
+    _solver_settings(criterion, polish)
     world, grain, lower, upper = grain_crushing(
         mesh, cohesion, dt=dt, density=density, friction=friction, plate_half_extents=half, plate_density=plate_density,
         gravity=tuple(g), tolerance=tolerance, max_iterations=max_iterations, breaking=breaking,
-        row_order_seed=row_order_seed, young_modulus=young_modulus, rigid_fragments=bool(rigid_fragments))
+        row_order_seed=row_order_seed, young_modulus=young_modulus, rigid_fragments=bool(rigid_fragments),
+        criterion=criterion, polish=bool(polish))
     scaled = warm_start == "scaled"
     plate_weight = float(world.masses[upper]) * -g[2]
     compensation = plate_weight if compensate_plate_weight else 0.0
@@ -424,7 +445,9 @@ class CrushingStudy:
     value), so a run is the same whatever other grains or cohesions the study has; False: the
     assembly order), failure_fraction (crush's; None: the first split), young_modulus (Pa:
     elastic-brittle bonds; None: rigid), trace_every (steps), rigid_fragments (the World's
-    rigid-fragment step; False: the coupled step, the default).
+    rigid-fragment step; False: the coupled step, the default), criterion and polish (the World's
+    stopping criterion and stick polish; CRITERION "siconos" and POLISH False, as Fig. 3 was produced,
+    not the World's defaults).
     """
 
     n_grains: int = 15
@@ -453,6 +476,8 @@ class CrushingStudy:
     warm_start: str = WARM_START
     max_iterations: int = MAX_ITERATIONS
     rigid_fragments: bool = False
+    criterion: str = CRITERION
+    polish: bool = POLISH
 
     def __post_init__(self):
         _check_cohesions(self.cohesions)
@@ -469,6 +494,7 @@ class CrushingStudy:
             raise ValueError(f"breaking must be 'status' or 'motion', got {self.breaking!r}")
         if self.warm_start not in WARM_STARTS:
             raise ValueError(f"warm_start must be one of {WARM_STARTS}, got {self.warm_start!r}")
+        _solver_settings(self.criterion, self.polish)
         object.__setattr__(self, "cohesions", tuple(float(c) for c in self.cohesions))
         object.__setattr__(self, "gravity", tuple(float(x) for x in _vector3("gravity", self.gravity)))
         object.__setattr__(self, "vertex_range", tuple(int(x) for x in self.vertex_range))
@@ -621,7 +647,7 @@ def study(grains, cohesions, parameters=None, *, workers=None, output=None, prog
                           row_order_seed=_run_seed(p.seed, i, c) if p.shuffle_rows else None,
                           young_modulus=p.young_modulus, max_load_factor=p.max_load_factor, warm_start=p.warm_start,
                           max_iterations=p.max_iterations, rigid_fragments=p.rigid_fragments,
-                          failure_fraction=p.failure_fraction)
+                          failure_fraction=p.failure_fraction, criterion=p.criterion, polish=p.polish)
             jobs.append((len(jobs), i, j, np.array(g.points), np.array(g.tets), kwargs))
     results = [None] * len(jobs)
     writer = _StudyWriter(output, p, grains, cohesions) if output is not None else None

@@ -46,6 +46,9 @@ CRUSHING_DEFAULTS = {
     "row_order_seed": None,    # None: crush's default (crushing.ROW_ORDER_SEED, the same seed for every run);
                                # an integer: that seed (rows shuffled every step, crushing.crush)
     "rigid_fragments": False,  # True: each intact fragment solved as one rigid body (crushing.crush)
+    "criterion": "siconos",    # NLGS stopping criterion (crushing.CRITERION: the stored studies' setting,
+                               # not the World's default "velocity")
+    "polish": False,           # the World's stick polish (crushing.POLISH: off, as the studies ran)
     "seed": 0,                 # grain shape: the same seed gives the same shape, scaled, at every size
 }
 _MESH_KEYS = ("size", "elongation", "vertex_range", "n_subgrains", "subgrain_volume", "seed")
@@ -84,7 +87,8 @@ def crushing_run(params):
     mesh = grain_mesh(p)
     out = {"size": float(p["size"]), "n_subgrains": int(mesh.n_tets)}
     options = {k: p[k] for k in ("dt", "density", "friction", "breaking", "tolerance", "max_iterations", "max_steps",
-                                 "plate_density", "young_modulus", "failure_fraction", "row_order_seed")
+                                 "plate_density", "young_modulus", "failure_fraction", "row_order_seed",
+                                 "criterion", "polish")
                if p[k] is not None}
     if p["rigid_fragments"]:
         options["rigid_fragments"] = True

@@ -72,6 +72,8 @@ EXPERIMENT = "oedometer"
 CONTROLS = ("strain", "stress", "stress_implicit")
 #: Subgrain masses in compression: "exact" (each its own) or "equal" (a grain's mean, a conditioning experiment).
 SUBGRAIN_MASSES = ("exact", "equal")
+#: NLGS stopping criteria a World offers (MODEL.md §6); the oedometer names "siconos" for both of its Worlds.
+CRITERIA = ("siconos", "velocity")
 
 #: Columns of the curves CSV (MODEL.md §7), in order.
 CSV_COLUMNS = ("step", "time", "strain_v", "stress_v_top", "stress_v_bottom", "void_ratio", "bonds_remaining",
@@ -96,7 +98,9 @@ class OedometerParameters:
     sigma_v at top and bottom would differ by it).
     Deposition: ``cell_factor`` 1.1 (lattice cell side / max_size), ``max_layers`` 60 (of the lattice:
     more grains than fit is a ValueError), ``deposition_dt`` 2e-4 s, ``deposition_tolerance`` 1e-4
-    and ``deposition_max_iterations`` 2000 (few sweeps needed: rigid whole grains),
+    and ``deposition_max_iterations`` 2000 (few sweeps needed: rigid whole grains), ``deposition_criterion``
+    "siconos" and ``deposition_polish`` False (the solver settings the stored samples were deposited
+    with; the World's defaults, "velocity" with the polish, would deposit another sample),
     ``rest_energy`` 1e-5, ``rest_height_rate`` 0.01 /s, ``rest_window`` 0.05 s, ``max_deposition_time``
     5 s (a ValueError if the sample is not at rest by then), ``weight_check_steps`` 20.
     Compression: ``cohesion`` c_n = c_t (Pa), ``control`` "stress" (servo-driven load ramp, default)
@@ -108,8 +112,10 @@ class OedometerParameters:
     comes first); ``dt`` 1e-3 s (plate travel per step <= 20 um, 1/20 of the default alert
     distance); ``tolerance`` 1e-3 and ``max_iterations`` 300 (NLGS, MODEL.md §6; a step that
     reaches the limit is kept and counted in the ``unconverged`` column, its error in ``solver_error``); ``criterion``
-    "siconos" (the World's default error) or "velocity" (every point's velocity residual below ``tolerance`` x
-    ``reference_speed``, None: ``plate_speed``); ``solver_method`` "nlgs" or "hybrid" (World.set_solver);
+    "siconos" (Siconos' normalised error, with which the stored curves were computed; not the World's
+    default) or "velocity" (every point's velocity residual below ``tolerance`` x ``reference_speed``, None:
+    ``plate_speed``); ``polish`` False (the World's stick polish; with bonds it does not apply, but a sample
+    whose bonds are all broken would use it); ``solver_method`` "nlgs" or "hybrid" (World.set_solver);
     ``breaking``: the World's breaking rule (None: the World's default); ``young_modulus`` (Pa): elastic-brittle bonds
     (World.add_grain; None: rigid bonds, the paper's model); ``rigid_fragments``: the compression World's
     rigid-fragment step (World(..., rigid_fragments=True): an intact grain is one rigid body, its bonds
@@ -139,6 +145,8 @@ class OedometerParameters:
     deposition_dt: float = 2e-4
     deposition_tolerance: float = 1e-4
     deposition_max_iterations: int = 2000
+    deposition_criterion: str = "siconos"
+    deposition_polish: bool = False
     rest_energy: float = 1e-5
     rest_height_rate: float = 0.01
     rest_window: float = 0.05
@@ -158,6 +166,7 @@ class OedometerParameters:
     max_iterations: int = 300
     breaking: str | None = None
     criterion: str = "siconos"
+    polish: bool = False
     reference_speed: float | None = None
     solver_method: str = "nlgs"
     young_modulus: float | None = None
@@ -226,10 +235,12 @@ class OedometerParameters:
                     or lo_hi[0] < 1:
                 raise ValueError(f"oedometer parameter {name} must be (low, high) integers with 1 <= low <= high, "
                                  f"got {lo_hi!r}")
-        if self.criterion not in ("siconos", "velocity"):
-            raise ValueError(f"oedometer parameter criterion must be 'siconos' or 'velocity', got {self.criterion!r}")
-        if not isinstance(self.rigid_fragments, (bool, np.bool_)):
-            raise ValueError(f"oedometer parameter rigid_fragments must be True or False, got {self.rigid_fragments!r}")
+        for name in ("criterion", "deposition_criterion"):
+            if getattr(self, name) not in CRITERIA:
+                raise ValueError(f"oedometer parameter {name} must be 'siconos' or 'velocity', got {getattr(self, name)!r}")
+        for name in ("rigid_fragments", "polish", "deposition_polish"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"oedometer parameter {name} must be True or False, got {getattr(self, name)!r}")
         if self.subgrain_mass not in SUBGRAIN_MASSES:
             raise ValueError(f"oedometer parameter subgrain_mass must be 'exact' or 'equal', got {self.subgrain_mass!r}")
         if self.solver_method not in ("nlgs", "hybrid"):
@@ -364,7 +375,8 @@ def _deposition_world(params, meshes):
     # Alert: at least twice the largest fall per step (a grain dropped from the column's top).
     alert = max(0.025 * params.max_size, 2.0 * math.sqrt(2 * g * column_top) * params.deposition_dt)
     world = World(params.deposition_dt, gravity=(0, 0, -g), friction=params.friction, alert=alert,
-                  tolerance=params.deposition_tolerance, max_iterations=params.deposition_max_iterations)
+                  tolerance=params.deposition_tolerance, max_iterations=params.deposition_max_iterations,
+                  criterion=params.deposition_criterion, polish=bool(params.deposition_polish))
     _materials(world, params)
     walls = _box(world, params, column_top + params.max_size)
     bodies = [world.add_polyhedron(m.points, params.density, material="grain") for m in meshes]
@@ -395,7 +407,7 @@ def _compression_world(params, meshes):
 
     top = max(float(m.points[:, 2].max()) for m in meshes)
     world = World(params.dt, gravity=(0.0, 0.0, 0.0), friction=params.friction, tolerance=params.tolerance,
-                  max_iterations=params.max_iterations, criterion=params.criterion,
+                  max_iterations=params.max_iterations, criterion=params.criterion, polish=bool(params.polish),
                   reference_speed=params.reference_speed if params.reference_speed is not None else params.plate_speed,
                   rigid_fragments=bool(params.rigid_fragments), **_breaking(params))
     if params.solver_method != "nlgs":
@@ -870,6 +882,9 @@ HELP = {
     "deposition_dt": "time step of the deposition, s",
     "deposition_tolerance": "NLGS tolerance of the deposition",
     "deposition_max_iterations": "NLGS sweep limit per step of the deposition",
+    "deposition_criterion": "NLGS stopping criterion of the deposition: siconos (the default here, not the World's) "
+                            "or velocity (World(criterion=...))",
+    "deposition_polish": "the World's stick polish in the deposition (default: off, not the World's default)",
     "rest_energy": "at rest when the kinetic energy < this x weight x max_size ...",
     "rest_height_rate": "... and the sample height changes by < this x max_size per s ...",
     "rest_window": "... over this window, s",
@@ -890,8 +905,9 @@ HELP = {
     "tolerance": "NLGS tolerance (MODEL.md §6)",
     "max_iterations": "NLGS sweep limit per step",
     "breaking": "bond breaking rule of the World (default: the World's)",
-    "criterion": "NLGS stopping criterion: siconos (Siconos' normalised error, the default) or velocity "
-                 "(every point's velocity residual <= tolerance x reference_speed)",
+    "criterion": "NLGS stopping criterion: siconos (Siconos' normalised error, the default here, not the World's) "
+                 "or velocity (every point's velocity residual <= tolerance x reference_speed)",
+    "polish": "the World's stick polish in the compression (default: off, not the World's default)",
     "subgrain_mass": "compression: exact (each subgrain's own mass) or equal (every subgrain of a grain given the "
                      "grain's mean subgrain mass, inertia scaled with it: a conditioning experiment)",
     "reference_speed": "velocity criterion's reference speed V, m/s (default: plate_speed)",

@@ -372,7 +372,8 @@ def grain_impact(cohesion, speed=2.0, max_size=0.04, n_subgrains=12, seed=3, den
 
 def grain_crushing(mesh, cohesion, *, dt=2e-5, density=2700.0, friction=0.5, plate_half_extents=None,
                    plate_density=10.0, gravity=(0.0, 0.0, -9.81), tolerance=1e-6, max_iterations=5000,
-                   breaking="status", row_order_seed=None, young_modulus=None, rigid_fragments=False):
+                   breaking="status", row_order_seed=None, young_modulus=None, rigid_fragments=False,
+                   criterion="siconos", polish=False):
     """Paper §3's single-grain crushing scene (crushing.crush runs it): a breakable grain between a
     fixed lower plate and an upper plate that may move along z only (x, y and rotations locked).
 
@@ -381,7 +382,9 @@ def grain_crushing(mesh, cohesion, *, dt=2e-5, density=2700.0, friction=0.5, pla
     centre (middle of its bounding box). plate_half_extents: (3,) m, default (1.5 d, 1.5 d, 0.01)
     with d the mesh's diameter (plates 3 d wide, 2 cm thick). cohesion: c_n = c_t (Pa); friction:
     every pair's Coulomb coefficient; young_modulus: elastic-brittle bonds (World.add_grain) when
-    given; rigid_fragments: the World's rigid-fragment step (World(..., rigid_fragments=True)).
+    given; rigid_fragments: the World's rigid-fragment step (World(..., rigid_fragments=True));
+    criterion, polish: the World's stopping criterion and stick polish, default "siconos" and False
+    (not the World's defaults: the tolerance 1e-6 is crushing's, calibrated on Siconos' error).
     Returns (world, grain body indices, lower plate, upper plate).
     """
     from .grains import diameter
@@ -391,7 +394,7 @@ def grain_crushing(mesh, cohesion, *, dt=2e-5, density=2700.0, friction=0.5, pla
     d = diameter(mesh.points)
     half = np.array([1.5 * d, 1.5 * d, 0.01]) if plate_half_extents is None else np.asarray(plate_half_extents, float)
     world = World(dt, gravity=tuple(gravity), friction=friction, tolerance=tolerance, max_iterations=max_iterations,
-                  breaking=breaking, rigid_fragments=rigid_fragments)
+                  breaking=breaking, rigid_fragments=rigid_fragments, criterion=criterion, polish=polish)
     if row_order_seed is not None:
         world.row_order_seed = row_order_seed
     cx, cy = 0.5 * (lo[:2] + hi[:2])
