@@ -25,7 +25,8 @@ The long versions of tests/test_stability.py, on the scene builders of grainbrea
 Every row (case, variant, steps, measure, value, target, passed, sweeps per step, unconverged
 steps, CPU seconds) is printed and appended to benchmarks/results/<machine>/stability.csv as
 soon as it is measured. CPU seconds are time.process_time() (the machine may be shared: sweeps
-are the machine-independent cost). Exit status 1 if a case misses its target.
+are the machine-independent cost). Exit status 1 if a case misses its target (the rows of the old
+defaults, OLD_DEFAULTS, are for comparison and do not count).
 """
 from __future__ import annotations
 
@@ -76,6 +77,11 @@ def potential(world, bodies, g=9.81):
     return g * float((world.masses[bodies] * world.positions[bodies, 2]).sum())
 
 
+#: The variant of the tower and the pyramid at the defaults before the velocity criterion and the
+#: stick polish (docs/design.md, Stillness): reported beside the defaults, not counted in the exit status.
+OLD_DEFAULTS = "criterion siconos, no polish"
+
+
 def drift_rows(case, world, bodies, size, steps, variant="defaults"):
     run = Runner(world)
     x0 = world.positions[bodies].copy()
@@ -93,7 +99,7 @@ def case_tower(scale):
     # The defaults before the velocity criterion and the stick polish (docs/design.md, Stillness).
     world, boxes = scenes.box_stack(20, criterion="siconos", polish=False)
     return rows + drift_rows("tower of 20 boxes", world, boxes, 0.1, int(10_000 * scale),
-                             "criterion siconos, no polish")
+                             OLD_DEFAULTS)
 
 
 def case_pyramid(scale):
@@ -101,7 +107,7 @@ def case_pyramid(scale):
     rows = drift_rows("pyramid of 210 boxes (base 20)", world, boxes, 0.1, int(10_000 * scale))
     world, boxes = scenes.box_pyramid(20, criterion="siconos", polish=False)
     return rows + drift_rows("pyramid of 210 boxes (base 20)", world, boxes, 0.1, int(10_000 * scale),
-                             "criterion siconos, no polish")
+                             OLD_DEFAULTS)
 
 
 def case_overlap(scale):
@@ -245,7 +251,7 @@ def main(argv=None):
         for name in names:
             print(f"{name}:", flush=True)
             for r in CASES[name](args.scale):
-                ok &= bool(r["passed"])
+                ok &= bool(r["passed"]) or r["variant"] == OLD_DEFAULTS
                 print(f"  {r['case']} [{r['variant']}] {r['steps']} steps: {r['measure']} = {r['value']:.3g} "
                       + (f"(target <= {r['target']:g}) -> {'ok' if r['passed'] else 'FAILED'}; "
                          if np.isfinite(r["target"]) else "(reported); ")

@@ -323,6 +323,12 @@ def test_bad_input_is_named(grains, tmp_path):
         crushing.CrushingStudy(failure_fraction=1.5)
     with pytest.raises(ValueError, match="warm_start must be one of"):
         crushing.CrushingStudy(warm_start="none")
+    with pytest.raises(ValueError, match="criterion must be one of"):
+        crushing.crush(mesh, 1e5, criterion="quad")
+    with pytest.raises(ValueError, match="polish must be True or False"):
+        crushing.CrushingStudy(polish="yes")
+    # Fig. 3's settings, named (the World's defaults are the velocity criterion with the polish)
+    assert (crushing.CrushingStudy().criterion, crushing.CrushingStudy().polish) == ("siconos", False)
     with pytest.raises(ValueError, match="rate_coefficient"):
         crushing.CrushingStudy(rate_coefficient=-1.0)
     with pytest.raises(ValueError, match="cohesion -1"):

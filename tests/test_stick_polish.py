@@ -8,12 +8,13 @@ from grainbreak import scenes
 
 
 def test_tower_of_20_boxes_stays_within_1e_6_of_a_size_over_1e4_steps_at_one_sweep_per_step():
-    """Issue 11 §4's tower: 20 cubes of 0.1 m at dt 1e-3, velocity criterion at 1e-4 with the
-    polish: no box moves by more than 1e-6 of its size in 10^4 steps, every step converged, and a
-    step of the standing tower verifies in one sweep. (Without the polish, at the defaults, it
-    drifts by 5.0e-4 of a size at 620 sweeps per step: benchmarks/stability.py.)"""
+    """Issue 11 §4's tower at the World's defaults: 20 cubes of 0.1 m at dt 1e-3, velocity criterion
+    at 1e-4 with the polish: no box moves by more than 1e-6 of its size in 10^4 steps, every step
+    converged, and a step of the standing tower verifies in one sweep. (With Siconos' criterion and
+    no polish, the defaults before, it drifts by 1.5e-4 of a size at 456 sweeps per step:
+    benchmarks/stability.py.)"""
     size, steps = 0.1, 10_000
-    world, boxes = scenes.box_stack(20, size=size, criterion="velocity", polish=True)
+    world, boxes = scenes.box_stack(20, size=size)
     x0 = world.positions[boxes].copy()
     sweeps = polished = 0
     for _ in range(steps):
@@ -29,10 +30,11 @@ def test_tower_of_20_boxes_stays_within_1e_6_of_a_size_over_1e4_steps_at_one_swe
 
 
 def test_box_at_rest_is_brought_to_rest_in_its_first_step_with_its_weight_on_the_floor():
-    """A cube resting on a fixed floor from a cold start: one sweep and one polish bring it to rest
-    (|v|, |w| at round-off), and the floor carries m g exactly (its impulse m g h, hand value)."""
+    """A cube resting on a fixed floor from a cold start, at the World's defaults (velocity
+    criterion, polish on): one sweep and one polish bring it to rest (|v|, |w| at round-off), and
+    the floor carries m g exactly (its impulse m g h, hand value)."""
     dt, g = 1e-3, 9.81
-    world = grainbreak.World(dt, gravity=(0, 0, -g), friction=0.5, criterion="velocity", polish=True)
+    world = grainbreak.World(dt, gravity=(0, 0, -g), friction=0.5)
     world.add_box((0, 0, -0.05), (1.0, 1.0, 0.05), fixed=True)
     box = world.add_box((0, 0, 0.05), (0.05, 0.05, 0.05), density=1000.0)
     world.step()
