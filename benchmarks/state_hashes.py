@@ -12,6 +12,12 @@ elastic bonds (young_modulus), a drop of tetrahedra and boxes under the velocity
 the hybrid solver. gmsh's meshes depend on the process (meshing.mesh_polyhedron): the grains are
 meshed once and stored in --meshes (default benchmarks/results/state_hash_meshes.npz, created when
 missing), so two builds compare on the same meshes.
+
+References built on this machine (benchmarks/results/intel-xeon-processor-2cpu/):
+state_hashes_main_8ff993c.json (the World's former defaults, Siconos' criterion without the polish;
+main 7207ab6 still matches it) and state_hashes_defaults_velocity_polish.json (the defaults since
+the velocity criterion with the stick polish: the aqueduct, the grain pile and the velocity drop
+differ from the former, the crushes, which name their settings, and the hybrid drop do not).
 """
 from __future__ import annotations
 
