@@ -407,7 +407,10 @@ def equal_accuracy(rows):
             lines.append(f"{scene}: '{c['run']}' against the reference: displacement {c['displacement_error_m']:.2e} m, "
                          f"penetration {c['penetration_error_m']:.2e} m, force {c['force_error']:.2e}")
         resolution = min(c["displacement_error_m"] for c in checks)
-        level = 10.0 ** np.ceil(np.log10(max(r["displacement_error_m"] for r in ours)))
+        if resolution == 0:  # a check equal to the reference (a structure still from t = 0): down to our smallest error
+            lines.append(f"{scene}: a check run equals the reference (resolution 0)")
+            resolution = min([r["displacement_error_m"] for r in ours if r["displacement_error_m"] > 0], default=np.inf)
+        level = 10.0 ** np.ceil(np.log10(max(max(r["displacement_error_m"] for r in ours), 1e-300)))
         while level >= resolution:
             ok = [r for r in ours if r["displacement_error_m"] <= level]
             if ok:
