@@ -242,6 +242,10 @@ NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const
   std::vector<ContactStatus> saved_status;
   std::vector<Vec6> saved_v;
   double last_error = INFINITY;
+  // This step's polishes above tolerance: asked of the back-off once (-1: not yet), then whether
+  // one was tried and one kept (StickPolish::Backoff).
+  int converge_due = -1;
+  bool converge_tried = false, converge_kept = false;
   // A loaded point of a face manifold is handed over only where its law's violation u~_n exceeds
   // the velocity resolution tolerance x V (below it, the stopping test cannot see it).
   const double open_threshold = settings.tolerance * settings.velocity_scale;
@@ -290,12 +294,18 @@ NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const
     // Stick polish: kept only where it lowers the error; else the impulses and velocities go back.
     // A converged step may still keep velocities up to tolerance x V (NLGS's residual): with the
     // polish on, rest alone is tried there too (no factorisation where the last step's rest still
-    // holds; backing off where it fails, see StickPolish::settle_due), so that a static structure
+    // holds; backing off where it fails, see StickPolish::Backoff), so that a static structure
     // keeps no residual motion (the tower drifted 3.4e-6 of a size in 10^4 steps by such steps)
     // and its poses stay the same bit for bit (docs/design.md).
     const bool above = result.error > settings.tolerance;
-    const bool settle = polish && settings.polish && !above && polish->settle_due();
-    if (polish && settings.polish && (above || settle) && result.iterations >= next_polish) {
+    const bool settle = polish && settings.polish && !above && polish->settle.due();
+    // Above tolerance, the polishes back off by the same rule, counted in steps (rejected ones
+    // cost a factorisation each and may never help, e.g. Siconos' criterion at 1e-6).
+    if (polish && settings.polish && above && result.iterations >= next_polish && converge_due < 0)
+      converge_due = polish->converge.due();
+    const bool converge = above && converge_due == 1;
+    if (polish && settings.polish && (converge || settle) && result.iterations >= next_polish) {
+      converge_tried |= converge;
       next_polish = 2 * result.iterations;
       const NlgsResult before = result;
       int factorized = 0;
@@ -314,8 +324,9 @@ NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const
         if (pr.applied) evaluate();
         // Kept where it lowers the error; a converged step's rest where the step stays converged.
         const bool kept = pr.applied && (settle ? result.error <= settings.tolerance : result.error < before.error);
-        if (settle) polish->settled(kept);
+        if (settle) polish->settle.record(kept);
         if (kept) {
+          converge_kept |= converge;
           ++result.polishes;
           break;
         }
@@ -335,6 +346,7 @@ NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const
     last_error = result.error;
     next_check = result.iterations + ahead;
   }
+  if (converge_tried) polish->converge.record(converge_kept);
   result.converged = result.error <= settings.tolerance;
   return result;
 }

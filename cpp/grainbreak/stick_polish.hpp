@@ -55,16 +55,26 @@ class StickPolish {
   PolishResult rest(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const std::vector<InverseMass>& inv,
                     double open_speed);
 
-  // Whether a converged step should try rest (solve_nlgs): always while rest keeps succeeding;
-  // after a failure (bodies that move) only every 2, 4, ..., 64 converged steps.
-  bool settle_due() {
-    if (settle_skip_ > 0) --settle_skip_;
-    return settle_skip_ == 0;
-  }
-  void settled(bool ok) {
-    settle_backoff_ = ok ? 0 : std::min(64, std::max(1, 2 * settle_backoff_));
-    settle_skip_ = settle_backoff_;
-  }
+  // The polish's retry rule (solve_nlgs), one per kind of try: a try is due at every step that
+  // asks while tries keep succeeding; after a failure (a polish rejected or not applicable) only
+  // every 2, 4, ..., 64 steps that ask. `settle`: rest on a converged step (bodies that move fail
+  // it); `converge`: the polishes of a step above tolerance (a step whose tries all fail fails it),
+  // so that a scene where the polish never helps pays it at most once every 64 steps.
+  class Backoff {
+   public:
+    bool due() {
+      if (skip_ > 0) --skip_;
+      return skip_ == 0;
+    }
+    void record(bool ok) {
+      backoff_ = ok ? 0 : std::min(64, std::max(1, 2 * backoff_));
+      skip_ = backoff_;
+    }
+
+   private:
+    int backoff_ = 0, skip_ = 0;
+  };
+  Backoff settle, converge;
 
   // A copy (a copied World) starts with an empty work space: the analysis is only a cache.
   StickPolish() = default;
@@ -105,7 +115,6 @@ class StickPolish {
   std::unique_ptr<Solver> solver_;
   std::vector<double> factored_;  // values of the matrix solver_ holds (empty: none)
   std::vector<Vec6> rest_y_;      // rest: per body, the last step's dual variable y (0: none)
-  int settle_backoff_ = 0, settle_skip_ = 0;  // settle_due's back-off after a failed rest
   // rest's work arrays, per point of the set: sides' Jacobians and polished-body indices, body-pair
   // block, impulses, derivatives and statuses (at y and at a line-search trial)
   std::vector<Eigen::Matrix<double, 3, 6>> ja_, jb_;
