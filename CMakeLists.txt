@@ -18,6 +18,7 @@ endif()
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(CGAL REQUIRED)
+find_package(Threads REQUIRED)
 
 # The core: one concept per file. CGAL (and its -frounding-math) only in the *_cgal.cpp
 # translation units, compiled apart behind small headers.
@@ -29,7 +30,7 @@ target_include_directories(grainbreak_cgal PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/cp
 target_link_libraries(grainbreak_cgal PUBLIC Eigen3::Eigen PRIVATE CGAL::CGAL)
 add_library(grainbreak_core STATIC ${GRAINBREAK_CORE_SOURCES} $<TARGET_OBJECTS:grainbreak_cgal>)
 target_include_directories(grainbreak_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/cpp)
-target_link_libraries(grainbreak_core PUBLIC Eigen3::Eigen gmp mpfr)
+target_link_libraries(grainbreak_core PUBLIC Eigen3::Eigen gmp mpfr Threads::Threads)
 foreach(target grainbreak_core grainbreak_cgal)
   target_compile_options(${target} PRIVATE -Wall -Wextra -Wno-maybe-uninitialized)
   if(GRAINBREAK_NATIVE)

@@ -4,6 +4,7 @@ cover the step's code paths, to compare a build against a reference saved from a
 
     python benchmarks/state_hashes.py --save ref.json        # on the reference build
     python benchmarks/state_hashes.py --check ref.json       # after the change: exits 1 on a mismatch
+    python benchmarks/state_hashes.py --check ref.json --threads 2   # every World on 2 threads
 
 Scenes: LMGC90's aqueduct (400 steps, its own settings), a pile of bonded grains under a plate
 (scenes.grain_pile, 300 steps, cohesion 1e3 Pa so that bonds break), a crush of one gmsh grain
@@ -50,7 +51,12 @@ def summary(world, steps, cpu):
             "cpu_s": round(cpu, 3)}
 
 
+THREADS = [1]  # World.threads of every scene (--threads)
+
+
 def run(world, steps, drive=None):
+    if THREADS[0] != 1:
+        world.threads = THREADS[0]
     c0 = time.process_time()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", grainbreak.ConvergenceWarning)
@@ -90,7 +96,9 @@ def main(argv=None):
     group = parser.add_mutually_exclusive_group()
     group.add_argument("--save", help="write the hashes to this JSON file")
     group.add_argument("--check", help="compare with the hashes of this JSON file")
+    parser.add_argument("--threads", type=int, default=1, help="World.threads of every scene (0: the hardware's)")
     args = parser.parse_args(argv)
+    THREADS[0] = args.threads
     out = all_scenes(args.meshes)
     for name, r in out.items():
         print(f"{name:20} {r['hash'][:16]}  contacts {r['contacts']:5d}  bond points {r['bond_points']:5d}  "

@@ -335,6 +335,10 @@ void bind_world(py::module_& m) {
           "drawn from (seed, step), the same on every platform (a robustness check of NLGS's path).")
       .def_property("reuse_still_pairs", &World::reuse_still_pairs, &World::set_reuse_still_pairs,
                     "True (default): pairs whose two bodies have the same pose and inverse mass as at the last step, bit for bit (a still structure brought to rest by the stick polish), reuse its narrow phase and rows; exact (results are bit-identical with False). Never in the rigid-fragment step.")
+      .def_property("threads", &World::threads, &World::set_threads,
+                    "Threads of each step's detection and assembly (default 1; 0: the hardware's; the "
+                    "count in use is read back). Results are bit-identical for every count; the solver's "
+                    "sweep stays serial (docs/design.md, Threads). ValueError for a count < 0 or > 256.")
       .def_property("warm_start_scale", &World::warm_start_scale, &World::set_warm_start_scale,
                     "Factor on the warm-start impulses of each step (default 1: the last step's impulses "
                     "as they are). A quasi-static load ramp sets it to the ratio of the load to come to the "
@@ -357,6 +361,7 @@ void bind_world(py::module_& m) {
                                d["pairs_tested"] = s.pairs_tested;
                                d["pairs_reused"] = s.pairs_reused;
                                d["detection_seconds"] = s.detection_seconds;
+                               d["assembly_seconds"] = s.assembly_seconds;
                                d["solver_seconds"] = s.solver_seconds;
                                d["clusters"] = s.rigid.clusters;
                                d["global_rows"] = s.rigid.global_rows;

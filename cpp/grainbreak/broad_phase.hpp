@@ -25,12 +25,22 @@ class BroadPhase {
   template <typename Skip>
   void find_pairs(const std::vector<Aabb>& boxes, Skip skip, std::vector<std::pair<int, int>>& pairs);
 
+  // find_pairs in parts, for a caller that splits the work (World's threads): build the grid, then
+  // append the pairs of the grid's boxes i in [begin, end) (with boxes j > i; const, so ranges may
+  // run at once), then those of the boxes kept out of the grid. The parts for consecutive ranges,
+  // concatenated, then the large ones, are find_pairs' list in its order.
+  void build(const std::vector<Aabb>& boxes);
+  template <typename Skip>
+  void grid_pairs(const std::vector<Aabb>& boxes, Skip skip, int begin, int end,
+                  std::vector<std::pair<int, int>>& pairs) const;
+  template <typename Skip>
+  void large_pairs(const std::vector<Aabb>& boxes, Skip skip, std::vector<std::pair<int, int>>& pairs) const;
+
  private:
   struct Entry {
     int body;
     int32_t cell[3];
   };
-  void build(const std::vector<Aabb>& boxes);
   // Calls f(cell) for every cell of the range lo..hi (inclusive).
   template <typename F>
   static void for_each_cell(const int32_t lo[3], const int32_t hi[3], F f) {
@@ -61,18 +71,24 @@ template <typename Skip>
 void BroadPhase::find_pairs(const std::vector<Aabb>& boxes, Skip skip, std::vector<std::pair<int, int>>& pairs) {
   pairs.clear();
   build(boxes);
-  const int n = int(boxes.size());
+  grid_pairs(boxes, skip, 0, int(boxes.size()), pairs);
+  large_pairs(boxes, skip, pairs);
+}
+
+template <typename Skip>
+void BroadPhase::grid_pairs(const std::vector<Aabb>& boxes, Skip skip, int begin, int end,
+                            std::vector<std::pair<int, int>>& pairs) const {
   int32_t lo[3], hi[3];
-  for (int i = 0; i < n; ++i) {
+  for (int i = begin; i < end; ++i) {
     if (is_large_[i]) continue;
     cell_range(boxes[i], lo, hi);
     for_each_cell(lo, hi, [&](const int32_t c[3]) {
       const uint32_t b = bucket(c);
       // A bucket's entries are in increasing body order (counting sort, stable): start past i.
-      const Entry* const begin = entries_.data() + bucket_start_[b];
-      const Entry* const end = entries_.data() + bucket_start_[b + 1];
-      for (const Entry* en = std::upper_bound(begin, end, i, [](int body, const Entry& x) { return body < x.body; });
-           en != end; ++en) {
+      const Entry* const first = entries_.data() + bucket_start_[b];
+      const Entry* const last = entries_.data() + bucket_start_[b + 1];
+      for (const Entry* en = std::upper_bound(first, last, i, [](int body, const Entry& x) { return body < x.body; });
+           en != last; ++en) {
         const int j = en->body;
         if (en->cell[0] != c[0] || en->cell[1] != c[1] || en->cell[2] != c[2]) continue;
         if (!boxes[i].overlaps(boxes[j])) continue;
@@ -85,7 +101,12 @@ void BroadPhase::find_pairs(const std::vector<Aabb>& boxes, Skip skip, std::vect
       }
     });
   }
+}
+
+template <typename Skip>
+void BroadPhase::large_pairs(const std::vector<Aabb>& boxes, Skip skip, std::vector<std::pair<int, int>>& pairs) const {
   // Large bodies against everything.
+  const int n = int(boxes.size());
   for (int l : large_)
     for (int j = 0; j < n; ++j) {
       if (j == l || (is_large_[j] && j < l)) continue;

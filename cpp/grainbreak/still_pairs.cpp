@@ -30,8 +30,7 @@ void StillPairs::begin(const std::vector<Pose>& poses, const std::vector<Inverse
   inv_ = inv;
   alert_ = alert;
   // This step's entries are built anew; the last step's are looked up by pair.
-  previous_.swap(entries_);
-  entries_.clear();
+  previous_.swap(entries_);  // entries_ keeps the old buffer: resize and set overwrite it
   std::sort(index_.begin(), index_.end());
   previous_index_.swap(index_);
   index_.clear();
@@ -40,30 +39,45 @@ void StillPairs::begin(const std::vector<Pose>& poses, const std::vector<Inverse
   if (!enabled) previous_.clear(), previous_index_.clear();
 }
 
-bool StillPairs::find(int a, int b, Manifold& m) const {
-  if (!unchanged_[a] || !unchanged_[b]) return false;
+int StillPairs::find(int a, int b, Manifold& m) const {
+  if (!unchanged_[a] || !unchanged_[b]) return -1;
   const uint64_t key = key_of(a, b);
   const auto it = std::lower_bound(previous_index_.begin(), previous_index_.end(), std::pair<uint64_t, int>(key, -1));
-  if (it == previous_index_.end() || it->first != key) return false;
+  if (it == previous_index_.end() || it->first != key) return -1;
   m = previous_[it->second].manifold;
-  return true;
+  return it->second;
 }
 
-void StillPairs::add(int a, int b, const Manifold& m, bool reused) {
-  Entry e{key_of(a, b), m, reused, -1, {-2, -2, -2, -2}};
-  if (reused) {
-    const auto it = std::lower_bound(previous_index_.begin(), previous_index_.end(), std::pair<uint64_t, int>(e.pair, -1));
-    e.previous = it->second;
-    ++reused_;
+void StillPairs::resize(std::size_t pairs) {
+  entries_.resize(pairs);
+  index_.resize(pairs);
+  has_points_.resize(pairs);
+  reused_flag_.resize(pairs);
+}
+
+void StillPairs::set(std::size_t i, int a, int b, const Manifold& m, int previous) {
+  Entry& e = entries_[i];
+  e.pair = key_of(a, b);
+  e.manifold = m;
+  e.reused = previous >= 0;
+  e.previous = previous;
+  e.rows = {-2, -2, -2, -2};
+  index_[i] = {e.pair, int(i)};
+  has_points_[i] = m.count > 0;
+  reused_flag_[i] = previous >= 0;
+}
+
+void StillPairs::finish() {
+  manifold_entry_.clear();
+  reused_ = 0;
+  for (std::size_t i = 0; i < entries_.size(); ++i) {
+    if (has_points_[i]) manifold_entry_.push_back(int(i));
+    reused_ += reused_flag_[i];
   }
-  index_.emplace_back(e.pair, int(entries_.size()));
-  if (m.count > 0) manifold_entry_.push_back(int(entries_.size()));
-  entries_.push_back(e);
 }
 
 void StillPairs::keep_rows(std::vector<ContactRow>& rows) {
   rows_before_.swap(rows);
-  rows.clear();
 }
 
 int StillPairs::row(int k, int p) const {

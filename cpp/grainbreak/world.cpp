@@ -63,7 +63,19 @@ World::World(const WorldSettings& s) : settings_(s) {
     throw InputError("World: breaking must be 'status' or 'motion'");
   if (!std::isfinite(s.reference_speed)) throw InputError("World: reference_speed must be finite");
   set_solver(s.solver.tolerance, s.solver.max_iterations, s.solver.criterion);
+  set_threads(s.threads);
   material_index("default");
+}
+
+void World::set_threads(int threads) {
+  const int count = resolve_threads(threads, "World");
+  settings_.threads = threads;
+  if (count == 1) {
+    pool_.reset();
+    return;
+  }
+  if (!pool_) pool_ = std::make_unique<ThreadPool>();
+  pool_->resize(count);
 }
 
 int World::check(int i) const {
@@ -225,24 +237,38 @@ void World::detect(const std::vector<Pose>& poses, double alert) {
   const int n = num_bodies();
   // Bounding boxes at q_m, enlarged by half the alert distance on each body.
   boxes_.resize(n);
-  for (int i = 0; i < n; ++i) {
-    const Pose& p = poses[i];
-    Vec3 lo = Vec3::Constant(INFINITY), hi = Vec3::Constant(-INFINITY);
-    for (const Vec3& v : models_[i].shape.vertices) {
-      const Vec3 w = p.x + p.R * v;
-      lo = lo.cwiseMin(w);
-      hi = hi.cwiseMax(w);
+  parallel_for(n, 128, [&](size_t begin, size_t end) {
+    for (size_t i = begin; i < end; ++i) {
+      const Pose& p = poses[i];
+      Vec3 lo = Vec3::Constant(INFINITY), hi = Vec3::Constant(-INFINITY);
+      for (const Vec3& v : models_[i].shape.vertices) {
+        const Vec3 w = p.x + p.R * v;
+        lo = lo.cwiseMin(w);
+        hi = hi.cwiseMax(w);
+      }
+      boxes_[i] = Aabb{lo - Vec3::Constant(0.5 * alert), hi + Vec3::Constant(0.5 * alert)};
     }
-    boxes_[i] = Aabb{lo - Vec3::Constant(0.5 * alert), hi + Vec3::Constant(0.5 * alert)};
-  }
+  });
   // Never tested: pairs that cannot move relative to each other (both immovable), and pairs inside
   // one fragment (held rigidly by intact bonds; docs/design.md explains the choice).
   const std::vector<int>& fragment = fragments();
-  broad_phase_.find_pairs(
-      boxes_, [&](int a, int b) { return fragment[a] == fragment[b] || (immovable(a) && immovable(b)); }, pairs_);
+  const auto skip = [&](int a, int b) { return fragment[a] == fragment[b] || (immovable(a) && immovable(b)); };
+  // The grid's pairs by blocks of bodies, concatenated in block order: find_pairs' list.
+  broad_phase_.build(boxes_);
+  constexpr int bodies_per_block = 512;
+  const size_t blocks = (size_t(n) + bodies_per_block - 1) / bodies_per_block;
+  if (pair_blocks_.size() < blocks) pair_blocks_.resize(blocks);
+  parallel_for(blocks, 1, [&](size_t begin, size_t end) {
+    for (size_t k = begin; k < end; ++k) {
+      pair_blocks_[k].clear();
+      broad_phase_.grid_pairs(boxes_, skip, int(k) * bodies_per_block, std::min(n, int(k + 1) * bodies_per_block),
+                              pair_blocks_[k]);
+    }
+  });
+  pairs_.clear();
+  for (size_t k = 0; k < blocks; ++k) pairs_.insert(pairs_.end(), pair_blocks_[k].begin(), pair_blocks_[k].end());
+  broad_phase_.large_pairs(boxes_, skip, pairs_);
   stats_.pairs_tested = int(pairs_.size());
-  manifolds_.clear();
-  manifold_pairs_.clear();
   // The bodies' rotated vertices and normals, for a pre-test that skips the pairs collide() would
   // reject on a face plane (in a compressed oedometer most pairs the boxes give: docs/design.md,
   // Cost of a step).
@@ -256,38 +282,55 @@ void World::detect(const std::vector<Pose>& poses, double alert) {
   rotated_vertices_.resize(vertex_start_[n]);
   rotated_normals_.resize(face_start_[n]);
   spheres_.resize(n);
-  for (int i = 0; i < n; ++i) {
-    const ConvexShape& shape = models_[i].shape;
-    spheres_[i] << poses[i].x, shape.bounding_radius;
-    Vec3* rv = rotated_vertices_.data() + vertex_start_[i];
-    Vec3* rn = rotated_normals_.data() + face_start_[i];
-    for (size_t v = 0; v < shape.vertices.size(); ++v) rv[v] = poses[i].R * shape.vertices[v];
-    for (size_t f = 0; f < shape.face_normals.size(); ++f) rn[f] = poses[i].R * shape.face_normals[f];
-  }
+  parallel_for(n, 128, [&](size_t begin, size_t end) {
+    for (size_t i = begin; i < end; ++i) {
+      const ConvexShape& shape = models_[i].shape;
+      spheres_[i] << poses[i].x, shape.bounding_radius;
+      Vec3* rv = rotated_vertices_.data() + vertex_start_[i];
+      Vec3* rn = rotated_normals_.data() + face_start_[i];
+      for (size_t v = 0; v < shape.vertices.size(); ++v) rv[v] = poses[i].R * shape.vertices[v];
+      for (size_t f = 0; f < shape.face_normals.size(); ++f) rn[f] = poses[i].R * shape.face_normals[f];
+    }
+  });
   const auto posed = [&](int i) {
     return PosedShape{&models_[i].shape, poses[i].x, rotated_vertices_.data() + vertex_start_[i],
                       rotated_normals_.data() + face_start_[i]};
   };
-  Manifold m;
-  for (const auto& [a, b] : pairs_) {
-    // A still pair reuses the last step's manifold (still_pairs.hpp). Otherwise: bounding spheres
-    // farther apart than alert (with the pre-test's margin), which collide() rejects first after
-    // its change of frame (this test reads only a compact array), then a face plane, then collide().
-    const bool reused = still_pairs_.find(a, b, m);
-    if (!reused) {
-      const Vec3 d = spheres_[b].head<3>() - spheres_[a].head<3>();
-      const double reach = spheres_[a][3] + spheres_[b][3];
-      const double sphere_gap = alert + reach + 1e-12 * (d.norm() + reach);
-      if (d.squaredNorm() > sphere_gap * sphere_gap || separated_by_face_plane(posed(a), posed(b), alert) ||
-          !collide(models_[a].shape, poses[a], models_[b].shape, poses[b], alert, m))
-        m.count = 0;
+  // Each pair's manifold into its own entry of still_pairs_ (any thread), then gathered in pair order.
+  still_pairs_.resize(pairs_.size());
+  parallel_for(pairs_.size(), 64, [&](size_t begin, size_t end) {
+    Manifold m;
+    for (size_t i = begin; i < end; ++i) {
+      const auto [a, b] = pairs_[i];
+      // A still pair reuses the last step's manifold (still_pairs.hpp). Otherwise: bounding spheres
+      // farther apart than alert (with the pre-test's margin), which collide() rejects first after
+      // its change of frame (this test reads only a compact array), then a face plane, then collide().
+      const int previous = still_pairs_.find(a, b, m);
+      if (previous < 0) {
+        const Vec3 d = spheres_[b].head<3>() - spheres_[a].head<3>();
+        const double reach = spheres_[a][3] + spheres_[b][3];
+        const double sphere_gap = alert + reach + 1e-12 * (d.norm() + reach);
+        if (d.squaredNorm() > sphere_gap * sphere_gap || separated_by_face_plane(posed(a), posed(b), alert) ||
+            !collide(models_[a].shape, poses[a], models_[b].shape, poses[b], alert, m))
+          m.count = 0;
+      }
+      still_pairs_.set(i, a, b, m, previous);
     }
-    still_pairs_.add(a, b, m, reused);
-    if (m.count > 0) {
-      manifolds_.push_back(m);
-      manifold_pairs_.emplace_back(a, b);
+  });
+  still_pairs_.finish();
+  manifold_of_pair_.resize(pairs_.size());
+  int count = 0;
+  for (size_t i = 0; i < pairs_.size(); ++i) manifold_of_pair_[i] = still_pairs_.has_points(i) ? count++ : -1;
+  manifolds_.resize(count);
+  manifold_pairs_.resize(count);
+  parallel_for(pairs_.size(), 512, [&](size_t begin, size_t end) {
+    for (size_t i = begin; i < end; ++i) {
+      const int k = manifold_of_pair_[i];
+      if (k < 0) continue;
+      manifolds_[k] = still_pairs_.manifold(i);
+      manifold_pairs_[k] = pairs_[i];
     }
-  }
+  });
   stats_.pairs_reused = still_pairs_.reused();
 }
 
@@ -315,61 +358,84 @@ bool World::fill_row(ContactRow& row, int a, int b, const Mat3& C, const Vec3& p
 
 void World::assemble_bonds(const std::vector<Pose>& poses, const std::vector<InverseMass>& inv) {
   const double h = settings_.dt, theta = settings_.theta;
-  bond_rows_.clear();
+  // Bond k's rows from bond_start_[k], one per point (filled on any thread), then the rows that
+  // carry no impulse dropped in order.
+  bond_start_.resize(bonds_.size() + 1);
+  bond_start_[0] = 0;
   for (size_t k = 0; k < bonds_.size(); ++k) {
-    Bond& bond = bonds_[k];
-    if (!bond.active()) continue;
-    const int a = bond.a, b = bond.b;
-    if (immovable(a) && immovable(b)) continue;
-    const Vec3 n = poses[a].R * bond.normal_a;
-    Mat3 C;
-    Vec3 t1, t2;
-    tangent_basis(n, t1, t2);
-    C << n, t1, t2;
-    const double mu_broken = pair_friction(a, b);
-    for (size_t p = 0; p < bond.points.size(); ++p) {
-      BondPoint& bp = bond.points[p];
-      const Vec3 xa = poses[a].x + poses[a].R * bp.local_a;
-      const Vec3 xb = poses[b].x + poses[b].R * bp.local_b;
-      ContactRow& row = rows_.emplace_back();
-      if (!fill_row(row, a, b, C, 0.5 * (xa + xb), n.dot(xb - xa), poses, inv)) {
-        rows_.pop_back();
-        continue;
-      }
-      if (bp.intact) {
-        // Intact: tension up to c_n S and the cone |tau| <= c_t + (c_t/c_n) sigma, on shifted variables.
-        row.shift = bond.cohesion_n * bp.area * h;
-        row.mu = bond.cohesion_t / bond.cohesion_n;
-        if (bond.elastic()) {
-          // Elastic joint r = -h k S delta_end, delta_end = delta_m + theta h u, with delta_m the
-          // material points' relative displacement (0 at bonding): u + C r + delta_m/(theta h) = 0,
-          // C = 1/(k S theta h^2). The same law then holds on u~ = (W + C) r + q + delta_m/(theta h).
-          const double per_stiffness = 1.0 / (bp.area * theta * h * h);
-          row.compliance_n = per_stiffness / bond.stiffness_n;
-          row.compliance_t = per_stiffness / bond.stiffness_t;
-          row.local.W.diagonal() += Vec3(row.compliance_n, row.compliance_t, row.compliance_t);
-          const Vec3 bias = C.transpose() * (xb - xa) / (theta * h);
-          row.q += bias - row.bias;
-          row.bias = bias;
-        }
-      } else {
-        row.mu = mu_broken;
-      }
-      row.local = make_local_problem(row.local.W, row.mu);
-      row.r = C.transpose() * (warm_start_scale_ * bp.impulse);
-      bond_rows_.emplace_back(int(k), int(p));
-    }
+    const Bond& bond = bonds_[k];
+    const bool assembled = bond.active() && !(immovable(bond.a) && immovable(bond.b));
+    bond_start_[k + 1] = bond_start_[k] + (assembled ? int(bond.points.size()) : 0);
   }
+  const size_t total = size_t(bond_start_.back());
+  rows_.resize(total);
+  bond_rows_.resize(total);
+  bond_kept_.resize(total);
+  parallel_for(bonds_.size(), 64, [&](size_t begin, size_t end) {
+    for (size_t k = begin; k < end; ++k) {
+      if (bond_start_[k + 1] == bond_start_[k]) continue;
+      const Bond& bond = bonds_[k];
+      const int a = bond.a, b = bond.b;
+      const Vec3 n = poses[a].R * bond.normal_a;
+      Mat3 C;
+      Vec3 t1, t2;
+      tangent_basis(n, t1, t2);
+      C << n, t1, t2;
+      const double mu_broken = pair_friction(a, b);
+      for (size_t p = 0; p < bond.points.size(); ++p) {
+        const BondPoint& bp = bond.points[p];
+        const size_t slot = size_t(bond_start_[k]) + p;
+        const Vec3 xa = poses[a].x + poses[a].R * bp.local_a;
+        const Vec3 xb = poses[b].x + poses[b].R * bp.local_b;
+        ContactRow& row = rows_[slot];
+        row = ContactRow();
+        bond_kept_[slot] = fill_row(row, a, b, C, 0.5 * (xa + xb), n.dot(xb - xa), poses, inv);
+        if (!bond_kept_[slot]) continue;
+        if (bp.intact) {
+          // Intact: tension up to c_n S and the cone |tau| <= c_t + (c_t/c_n) sigma, on shifted variables.
+          row.shift = bond.cohesion_n * bp.area * h;
+          row.mu = bond.cohesion_t / bond.cohesion_n;
+          if (bond.elastic()) {
+            // Elastic joint r = -h k S delta_end, delta_end = delta_m + theta h u, with delta_m the
+            // material points' relative displacement (0 at bonding): u + C r + delta_m/(theta h) = 0,
+            // C = 1/(k S theta h^2). The same law then holds on u~ = (W + C) r + q + delta_m/(theta h).
+            const double per_stiffness = 1.0 / (bp.area * theta * h * h);
+            row.compliance_n = per_stiffness / bond.stiffness_n;
+            row.compliance_t = per_stiffness / bond.stiffness_t;
+            row.local.W.diagonal() += Vec3(row.compliance_n, row.compliance_t, row.compliance_t);
+            const Vec3 bias = C.transpose() * (xb - xa) / (theta * h);
+            row.q += bias - row.bias;
+            row.bias = bias;
+          }
+        } else {
+          row.mu = mu_broken;
+        }
+        row.local = make_local_problem(row.local.W, row.mu);
+        row.r = C.transpose() * (warm_start_scale_ * bp.impulse);
+        bond_rows_[slot] = {int(k), int(p)};
+      }
+    }
+  });
+  // A point whose normal no free motion can change carries no impulse: its row goes.
+  size_t kept = 0;
+  for (size_t i = 0; i < total; ++i) {
+    if (!bond_kept_[i]) continue;
+    if (kept != i) rows_[kept] = rows_[i], bond_rows_[kept] = bond_rows_[i];
+    ++kept;
+  }
+  rows_.resize(kept);
+  bond_rows_.resize(kept);
 }
 
 void World::assemble(const std::vector<Pose>& poses, const std::vector<InverseMass>& inv) {
   still_pairs_.keep_rows(rows_);
-  records_.clear();
-  warm_next_.clear();
-  warm_runs_.clear();
   warm_used_.assign(warm_.size(), 0);
   stats_.warm_started = 0;
   assemble_bonds(poses, inv);
+  assemble_contacts(poses, inv);
+}
+
+void World::assemble_contacts(const std::vector<Pose>& poses, const std::vector<InverseMass>& inv) {
   // Points that two subgrains of one fragment share with the same other fragment (a grain's
   // corner resting on a plate is a vertex of several of its tetrahedra) are one contact: keep the
   // first, since the fragment moves rigidly. Only scenes with bonds pay for this.
@@ -379,134 +445,199 @@ void World::assemble(const std::vector<Pose>& poses, const std::vector<InverseMa
   // inclined side face's normal and wedge a broken grain's fragments against sliding along the
   // crack. Richer manifolds are assembled first (stable order, so the result is deterministic).
   const std::vector<int>& fragment = fragments();
+  const size_t nm = manifolds_.size();
   std::vector<int>& order = manifold_order_;
-  order.resize(manifolds_.size());
+  order.resize(nm);
   std::iota(order.begin(), order.end(), 0);
   if (!bonds_.empty()) {
-    std::stable_sort(order.begin(), order.end(),
-                     [&](int x, int y) { return manifolds_[x].count > manifolds_[y].count; });
+    // Stable sort by decreasing point count (1 to 4): a counting sort.
+    int starts[6] = {0, 0, 0, 0, 0, 0};
+    for (size_t k = 0; k < nm; ++k) ++starts[5 - manifolds_[k].count];
+    for (int c = 1; c < 6; ++c) starts[c] += starts[c - 1];  // starts[4 - count]: where that count begins
+    for (size_t k = 0; k < nm; ++k) order[starts[4 - manifolds_[k].count]++] = int(k);
     // Each manifold's fragment pair as a dense index (sorted keys), its list emptied.
-    fragment_pair_keys_.resize(manifolds_.size());
-    for (size_t k = 0; k < manifolds_.size(); ++k) {
+    fragment_pair_keys_.resize(nm);
+    for (size_t k = 0; k < nm; ++k) {
       const int fa = fragment[manifold_pairs_[k].first], fb = fragment[manifold_pairs_[k].second];
       fragment_pair_keys_[k] = {pair_key(std::min(fa, fb), std::max(fa, fb)), int(k)};
     }
     std::sort(fragment_pair_keys_.begin(), fragment_pair_keys_.end());
-    fragment_pair_of_.resize(manifolds_.size());
+    fragment_pair_of_.resize(nm);
     int lists = 0;
     for (size_t k = 0; k < fragment_pair_keys_.size(); ++k) {
       if (k > 0 && fragment_pair_keys_[k].first != fragment_pair_keys_[k - 1].first) ++lists;
       fragment_pair_of_[fragment_pair_keys_[k].second] = lists;
     }
-    if (int(fragment_pair_rows_.size()) < lists + 1) fragment_pair_rows_.resize(lists + 1);
-    for (int l = 0; l <= lists; ++l) fragment_pair_rows_[l].clear();
+    if (nm > 0) ++lists;
+    if (int(fragment_pair_manifolds_.size()) < lists) fragment_pair_manifolds_.resize(lists);
+    for (int l = 0; l < lists; ++l) fragment_pair_manifolds_[l].clear();
+    // Each fragment pair's manifolds, in order.
+    for (size_t j = 0; j < nm; ++j) fragment_pair_manifolds_[fragment_pair_of_[order[j]]].push_back(int(j));
+    fragment_pairs_ = size_t(lists);
   }
-  std::vector<int>& record_richness = record_richness_;
-  record_richness.clear();
+  // 1. Every point's candidate row in its slot (any thread). A still pair's row is the last
+  // step's, its step state reset (still_pairs.hpp); any other row is built (a row is 560 bytes).
+  // slot_record_: 0 a row, -1 none (the last step's had none, or it would carry no impulse).
+  slot_start_.resize(nm + 1);
+  slot_start_[0] = 0;
+  for (size_t j = 0; j < nm; ++j) slot_start_[j + 1] = slot_start_[j] + manifolds_[order[j]].count;
+  slot_rows_.resize(size_t(slot_start_[nm]));
+  slot_record_.resize(size_t(slot_start_[nm]));
+  parallel_for(nm, 32, [&](size_t begin, size_t end) {
+    for (size_t j = begin; j < end; ++j) {
+      const int k = order[j];
+      const Manifold& m = manifolds_[k];
+      const auto [a, b] = manifold_pairs_[k];
+      const double mu = pair_friction(a, b);
+      Mat3 C;
+      Vec3 t1, t2;
+      tangent_basis(m.normal, t1, t2);
+      C << m.normal, t1, t2;
+      for (int p = 0; p < m.count; ++p) {
+        const int s = slot_start_[j] + p;
+        ContactRow& row = slot_rows_[s];
+        const int previous = still_pairs_.row(k, p);
+        const bool same = previous >= 0 && still_pairs_.previous_row(previous).mu == mu;
+        slot_record_[s] = -1;
+        if (!same && previous == -1) continue;
+        if (same) {
+          row = still_pairs_.previous_row(previous);
+          row.r.setZero();
+          row.status = ContactStatus::open;
+          row.slip_rate = 0;
+          row.q = local_velocity(row, velocities_);
+        } else {
+          row = ContactRow();
+          if (!fill_row(row, a, b, C, m.points[p].point, m.points[p].gap, poses, inv)) continue;
+          row.mu = mu;
+          row.local = make_local_problem(row.local.W, row.mu);
+        }
+        slot_record_[s] = 0;
+      }
+    }
+  });
+  // 2. Which rows are kept: a point of a fragment pair that a kept point of the same pair, before
+  // it in order, already holds is a duplicate (any thread: one fragment pair at a time), -2.
+  if (!bonds_.empty()) {
+    parallel_for(fragment_pairs_, 16, [&](size_t begin, size_t end) {
+      std::vector<std::pair<int, int>> kept;  // (manifold, point) of the fragment pair's kept points
+      for (size_t l = begin; l < end; ++l) {
+        kept.clear();
+        for (const int j : fragment_pair_manifolds_[l]) {
+          const int k = order[j];
+          const Manifold& m = manifolds_[k];
+          const auto [a, b] = manifold_pairs_[k];
+          const double same_point = 1e-9 * std::min(models_[a].shape.bounding_radius, models_[b].shape.bounding_radius);
+          for (int p = 0; p < m.count; ++p) {
+            const int s = slot_start_[j] + p;
+            bool duplicate = false;
+            for (const auto [other_k, other_p] : kept) {
+              const Manifold& other = manifolds_[other_k];
+              if ((other.points[other_p].point - m.points[p].point).norm() > same_point) continue;
+              const double sign = fragment[manifold_pairs_[other_k].first] == fragment[a] ? 1.0 : -1.0;
+              duplicate = duplicate || sign * other.normal.dot(m.normal) > 1.0 - 1e-9 || other.count > m.count;
+            }
+            if (duplicate) {
+              slot_record_[s] = -2;
+            } else if (slot_record_[s] == 0) {
+              kept.emplace_back(k, p);
+            }
+          }
+        }
+      }
+    });
+  }
+  // Records numbered in order: slot_record_ becomes each kept slot's record.
+  manifold_records_.resize(nm + 1);
+  manifold_records_[0] = 0;
+  int records = 0;
+  for (size_t j = 0; j < nm; ++j) {
+    for (int s = slot_start_[j]; s < slot_start_[j + 1]; ++s)
+      if (slot_record_[s] == 0) slot_record_[s] = records++;
+    manifold_records_[j + 1] = records;
+  }
+  // The step's records, warm-start entries and rows (bond points first); each manifold's run of
+  // the warm-start table and, for a face manifold (3 or 4 points), its group for NLGS
+  // (solve_nlgs: open loaded points).
+  const size_t nb = rows_.size();
+  records_.resize(records);
+  warm_next_.resize(records);
+  rows_.resize(nb + records);
+  warm_runs_.clear();
   groups_.group_of.clear();
   groups_.offsets.assign(1, 0);
   groups_.rows.clear();
-  for (const int k : order) {
-    const Manifold& m = manifolds_[k];
-    const auto [a, b] = manifold_pairs_[k];
-    const double mu = pair_friction(a, b);
-    std::vector<int>* shared = nullptr;
-    double same_point = 0;
-    if (!bonds_.empty()) {
-      shared = &fragment_pair_rows_[fragment_pair_of_[k]];
-      same_point = 1e-9 * std::min(models_[a].shape.bounding_radius, models_[b].shape.bounding_radius);
-    }
-    Mat3 C;
-    Vec3 t1, t2;
-    tangent_basis(m.normal, t1, t2);
-    C << m.normal, t1, t2;
-    const uint64_t key = pair_key(a, b);
-    // The last step's entries of this pair, and which of them a point of this step takes.
-    const auto first = std::lower_bound(warm_.begin(), warm_.end(), key,
-                                        [](const WarmEntry& e, uint64_t k) { return e.pair < k; });
-    auto last = first;
-    while (last != warm_.end() && last->pair == key) ++last;
-    const size_t rows_before = rows_.size();
-    const uint32_t run_begin = uint32_t(warm_next_.size());
-    for (int p = 0; p < m.count; ++p) {
-      const ManifoldPoint& mp = m.points[p];
-      if (shared) {
-        bool duplicate = false;
-        for (int k2 : *shared) {
-          const ContactRecord& other = records_[k2];
-          if ((other.point - mp.point).norm() > same_point) continue;
-          const double sign = fragment[other.body_a] == fragment[a] ? 1.0 : -1.0;
-          duplicate = duplicate || sign * other.normal.dot(m.normal) > 1.0 - 1e-9 ||
-                      record_richness[k2] > m.count;
-        }
-        if (duplicate) continue;
-      }
-      // A still pair's row is the last step's, its step state reset (still_pairs.hpp); any other
-      // row is built in place (a row is 560 bytes) and dropped again if it carries no impulse.
-      const int previous = still_pairs_.row(int(k), p);
-      const bool same = previous >= 0 && still_pairs_.previous_row(previous).mu == mu;
-      if (!same && previous == -1) {
-        still_pairs_.set_row(int(k), p, -1);
-        continue;
-      }
-      ContactRow& row = rows_.emplace_back();
-      if (same) {
-        row = still_pairs_.previous_row(previous);
-        row.r.setZero();
-        row.status = ContactStatus::open;
-        row.slip_rate = 0;
-        row.q = local_velocity(row, velocities_);
-      } else if (!fill_row(row, a, b, C, mp.point, mp.gap, poses, inv)) {
-        rows_.pop_back();
-        still_pairs_.set_row(int(k), p, -1);
-        continue;
-      } else {
-        row.mu = mu;
-        row.local = make_local_problem(row.local.W, row.mu);
-      }
-      still_pairs_.set_row(int(k), p, int(rows_.size()) - 1);
-      if (shared) {
-        shared->push_back(int(records_.size()));
-        record_richness.resize(records_.size() + 1);
-        record_richness[records_.size()] = m.count;
-      }
-      // Warm start by feature identity from the last step's world impulse.
-      const auto it = std::lower_bound(first, last, mp.feature_id,
-                                       [](const WarmEntry& e, uint64_t f) { return e.feature < f; });
-      bool found = it != last && it->feature == mp.feature_id && !warm_used_[it - warm_.begin()];
-      if (found) {
-        row.r = C.transpose() * (warm_start_scale_ * it->impulse);
-        warm_used_[it - warm_.begin()] = 1;
-        ++stats_.warm_started;
-      }
-      records_.push_back(ContactRecord{a, b, mp.point, m.normal, t1, t2, mp.gap, Vec3::Zero(), ContactStatus::open});
-      warm_next_.push_back(WarmEntry{key, mp.feature_id, Vec3::Zero(), mp.point, found});
-    }
-    if (warm_next_.size() > run_begin) warm_runs_.push_back(WarmRun{key, run_begin, uint32_t(warm_next_.size())});
-    // Face manifolds (3 or 4 points) form a group for NLGS (solve_nlgs: open loaded points).
-    if (rows_.size() - rows_before >= 3) {
-      for (size_t k = rows_before; k < rows_.size(); ++k) groups_.rows.push_back(int(k));
+  for (size_t j = 0; j < nm; ++j) {
+    const int begin = manifold_records_[j], end = manifold_records_[j + 1];
+    const auto [a, b] = manifold_pairs_[order[j]];
+    if (end > begin) warm_runs_.push_back(WarmRun{pair_key(a, b), uint32_t(begin), uint32_t(end)});
+    if (end - begin >= 3) {
+      for (int r = begin; r < end; ++r) groups_.rows.push_back(int(nb) + r);
       groups_.offsets.push_back(int(groups_.rows.size()));
     }
-    // A point whose features changed (the clipped polygon's reduction to 4 points or its
-    // feature codes can change while the bodies barely move) takes the impulse of the nearest
-    // point of the pair that no point took by identity: a pair that persists keeps its load
-    // instead of restarting a loaded point from zero (issue 11: the aqueduct's creep).
-    for (size_t k = rows_before; k < rows_.size(); ++k) {
-      WarmEntry& entry = warm_next_[k - bond_rows_.size()];  // rows: bond points first
-      if (entry.matched) continue;
-      auto nearest = last;
-      double best = INFINITY;
-      for (auto e = first; e != last; ++e) {
-        const double d = (e->point - entry.point).squaredNorm();
-        if (!warm_used_[e - warm_.begin()] && d < best) best = d, nearest = e;
-      }
-      if (nearest == last) continue;
-      rows_[k].r = rows_[k].basis * (warm_start_scale_ * nearest->impulse);
-      warm_used_[nearest - warm_.begin()] = 1;
-      ++stats_.warm_started;
-    }
   }
+  // 3. The kept rows in place, with their warm start (any thread: a pair's warm-start entries are
+  // its own, one manifold per pair).
+  manifold_warm_.resize(nm);
+  parallel_for(nm, 32, [&](size_t begin, size_t end) {
+    for (size_t j = begin; j < end; ++j) {
+      const int k = order[j];
+      const Manifold& m = manifolds_[k];
+      const auto [a, b] = manifold_pairs_[k];
+      Vec3 t1, t2;
+      tangent_basis(m.normal, t1, t2);
+      Mat3 C;
+      C << m.normal, t1, t2;
+      const uint64_t key = pair_key(a, b);
+      // The last step's entries of this pair, and which of them a point of this step takes.
+      const auto first = std::lower_bound(warm_.begin(), warm_.end(), key,
+                                          [](const WarmEntry& e, uint64_t x) { return e.pair < x; });
+      auto last = first;
+      while (last != warm_.end() && last->pair == key) ++last;
+      int warm_started = 0;
+      for (int p = 0; p < m.count; ++p) {
+        const int s = slot_start_[j] + p;
+        const int record = slot_record_[s];
+        if (record == -1) still_pairs_.set_row(k, p, -1);
+        if (record < 0) continue;
+        const ManifoldPoint& mp = m.points[p];
+        ContactRow& row = rows_[nb + record];
+        row = slot_rows_[s];
+        still_pairs_.set_row(k, p, int(nb) + record);
+        // Warm start by feature identity from the last step's world impulse.
+        const auto it = std::lower_bound(first, last, mp.feature_id,
+                                         [](const WarmEntry& e, uint64_t f) { return e.feature < f; });
+        const bool found = it != last && it->feature == mp.feature_id && !warm_used_[it - warm_.begin()];
+        if (found) {
+          row.r = C.transpose() * (warm_start_scale_ * it->impulse);
+          warm_used_[it - warm_.begin()] = 1;
+          ++warm_started;
+        }
+        records_[record] = ContactRecord{a, b, mp.point, m.normal, t1, t2, mp.gap, Vec3::Zero(), ContactStatus::open};
+        warm_next_[record] = WarmEntry{key, mp.feature_id, Vec3::Zero(), mp.point, found};
+      }
+      // A point whose features changed (the clipped polygon's reduction to 4 points or its
+      // feature codes can change while the bodies barely move) takes the impulse of the nearest
+      // point of the pair that no point took by identity: a pair that persists keeps its load
+      // instead of restarting a loaded point from zero (issue 11: the aqueduct's creep).
+      for (int record = manifold_records_[j]; record < manifold_records_[j + 1]; ++record) {
+        const WarmEntry& entry = warm_next_[record];
+        if (entry.matched) continue;
+        auto nearest = last;
+        double best = INFINITY;
+        for (auto e = first; e != last; ++e) {
+          const double d = (e->point - entry.point).squaredNorm();
+          if (!warm_used_[e - warm_.begin()] && d < best) best = d, nearest = e;
+        }
+        if (nearest == last) continue;
+        rows_[nb + record].r = rows_[nb + record].basis * (warm_start_scale_ * nearest->impulse);
+        warm_used_[nearest - warm_.begin()] = 1;
+        ++warm_started;
+      }
+      manifold_warm_[j] = warm_started;
+    }
+  });
+  for (size_t j = 0; j < nm; ++j) stats_.warm_started += manifold_warm_[j];
 }
 
 int World::add_bond(int body_a, int body_b, double cohesion_n, double cohesion_t, std::optional<double> stiffness_n,
@@ -622,39 +753,43 @@ const StepStats& World::step() {
   velocities_.resize(n);
   std::vector<Pose> poses(n);
   std::vector<InverseMass> inv(n);
-  for (int i = 0; i < n; ++i) {
-    const BodyModel& m = models_[i];
-    const BodyState& s = states_[i];
-    const BodyDrive& d = drives_[i];
-    Vec3 v = Vec3::Zero(), w = Vec3::Zero();
-    if (!m.fixed) {
-      v = s.velocity;
-      w = s.angular_velocity;
-      if (has_gravity) v += h * settings_.gravity;
-      if (d.force.squaredNorm() > 0) v += (h / m.mass) * d.force;
-      if (w.squaredNorm() > 0 || d.torque.squaredNorm() > 0) {
-        const Mat3 R = s.orientation.toRotationMatrix();
-        const Mat3 I = R * m.inertia.asDiagonal() * R.transpose();
-        const Mat3 Iinv = R * m.inertia.cwiseInverse().asDiagonal() * R.transpose();
-        w += h * (Iinv * (d.torque - w.cross(I * w)));
+  parallel_for(n, 128, [&](size_t begin, size_t end) {
+    for (size_t i = begin; i < end; ++i) {
+      const BodyModel& m = models_[i];
+      const BodyState& s = states_[i];
+      const BodyDrive& d = drives_[i];
+      Vec3 v = Vec3::Zero(), w = Vec3::Zero();
+      if (!m.fixed) {
+        v = s.velocity;
+        w = s.angular_velocity;
+        if (has_gravity) v += h * settings_.gravity;
+        if (d.force.squaredNorm() > 0) v += (h / m.mass) * d.force;
+        if (w.squaredNorm() > 0 || d.torque.squaredNorm() > 0) {
+          const Mat3 R = s.orientation.toRotationMatrix();
+          const Mat3 I = R * m.inertia.asDiagonal() * R.transpose();
+          const Mat3 Iinv = R * m.inertia.cwiseInverse().asDiagonal() * R.transpose();
+          w += h * (Iinv * (d.torque - w.cross(I * w)));
+        }
+        for (int k = 0; k < 3; ++k) {
+          if (d.imposed[k]) v[k] = d.imposed_value[k];
+          if (d.imposed[3 + k]) w[k] = d.imposed_value[3 + k];
+        }
       }
-      for (int k = 0; k < 3; ++k) {
-        if (d.imposed[k]) v[k] = d.imposed_value[k];
-        if (d.imposed[3 + k]) w[k] = d.imposed_value[3 + k];
-      }
+      velocities_[i] << v, w;
+      poses[i].x = s.position + (1 - theta) * h * s.velocity;
+      poses[i].R = rotate(s.orientation, (1 - theta) * h * s.angular_velocity).toRotationMatrix();
+      inv[i] = inverse_mass(m, d, poses[i].R);
     }
-    velocities_[i] << v, w;
-    poses[i].x = s.position + (1 - theta) * h * s.velocity;
-    poses[i].R = rotate(s.orientation, (1 - theta) * h * s.angular_velocity).toRotationMatrix();
-    inv[i] = inverse_mass(m, d, poses[i].R);
-  }
+  });
 
   // Detection and the step's problem at q_m.
   const auto t_detect = Clock::now();
   still_pairs_.begin(poses, inv, alert(), reuse_still_pairs_ && !settings_.rigid_fragments);
   detect(poses, alert());
-  assemble(poses, inv);
   stats_.detection_seconds = seconds_since(t_detect);
+  const auto t_assemble = Clock::now();
+  assemble(poses, inv);
+  stats_.assembly_seconds = seconds_since(t_assemble);
 
   // NLGS.
   const auto t_solve = Clock::now();
@@ -720,39 +855,52 @@ const StepStats& World::step() {
   // keep that much.
   const bool needs_motion = settings_.breaking == BreakingRule::motion;
   const double eta = 10.0 * settings_.solver.tolerance * res.scale;
+  // Each point's world impulse and, for a bond point, its breaking (any thread), then the
+  // reactions summed in row order.
+  bond_broke_.resize(nb);
+  parallel_for(nb, 256, [&](size_t begin, size_t end) {
+    for (size_t k = begin; k < end; ++k) {
+      const ContactRow& row = rows_[k];
+      BondPoint& bp = bonds_[bond_rows_[k].first].points[bond_rows_[k].second];
+      bp.impulse = world_impulse(row, row.r);
+      bp.status = row.status;
+      bond_broke_[k] = 0;
+      // Breaking, from the converged step and irreversible: an intact point whose status is not
+      // stick (open: at the tension limit; slide: on the cone). The motion rule also asks that the
+      // bodies actually separate or slip there (a point at its limit while the others still hold
+      // the bodies has u = 0 and keeps its bond).
+      if (bp.intact && row.status != ContactStatus::stick) {
+        if (needs_motion) {
+          const Vec3 u = local_velocity(row, velocities_);
+          const double moving = row.status == ContactStatus::open ? u[0] : std::hypot(u[1], u[2]);
+          if (!(moving > eta)) continue;
+        }
+        bp.intact = false;
+        bond_broke_[k] = 1;
+      }
+    }
+  });
+  parallel_for(records_.size(), 256, [&](size_t begin, size_t end) {
+    for (size_t k = begin; k < end; ++k) {
+      ContactRecord& rec = records_[k];
+      const ContactRow& row = rows_[nb + k];
+      rec.impulse = row.r;
+      rec.status = row.status;
+      warm_next_[k].impulse = world_impulse(row, row.r);
+    }
+  });
   for (size_t k = 0; k < nb; ++k) {
     const ContactRow& row = rows_[k];
-    Bond& bond = bonds_[bond_rows_[k].first];
-    BondPoint& bp = bond.points[bond_rows_[k].second];
-    const Vec3 P = world_impulse(row, row.r);
-    bp.impulse = P;
-    bp.status = row.status;
+    const Vec3& P = bonds_[bond_rows_[k].first].points[bond_rows_[k].second].impulse;
     reactions_[row.b] += P / h;
     reactions_[row.a] -= P / h;
-    // Breaking, from the converged step and irreversible: an intact point whose status is not
-    // stick (open: at the tension limit; slide: on the cone). The motion rule also asks that the
-    // bodies actually separate or slip there (a point at its limit while the others still hold
-    // the bodies has u = 0 and keeps its bond).
-    if (bp.intact && row.status != ContactStatus::stick) {
-      if (needs_motion) {
-        const Vec3 u = local_velocity(row, velocities_);
-        const double moving = row.status == ContactStatus::open ? u[0] : std::hypot(u[1], u[2]);
-        if (!(moving > eta)) continue;
-      }
-      bp.intact = false;
-      ++stats_.broken_points;
-      fragments_dirty_ = true;
-    }
+    stats_.broken_points += bond_broke_[k];
   }
+  if (stats_.broken_points > 0) fragments_dirty_ = true;
   for (size_t k = 0; k < records_.size(); ++k) {
-    ContactRecord& rec = records_[k];
-    const ContactRow& row = rows_[nb + k];
-    rec.impulse = row.r;
-    rec.status = row.status;
-    const Vec3 P = world_impulse(row, row.r);
-    reactions_[rec.body_b] += P / h;
-    reactions_[rec.body_a] -= P / h;
-    warm_next_[k].impulse = P;
+    const Vec3& P = warm_next_[k].impulse;
+    reactions_[records_[k].body_b] += P / h;
+    reactions_[records_[k].body_a] -= P / h;
   }
   // The next step's table, sorted by (pair, feature). Each manifold's entries are one run of one
   // pair (a pair has one manifold) with distinct feature ids, so sorting the runs by pair and each
@@ -769,15 +917,17 @@ const StepStats& World::step() {
 
   // Position update: q_{i+1} = q_i + h [(1 - theta) v_i + theta v_{i+1}] (rigid clusters: as one body).
   if (settings_.rigid_fragments) states_before_ = states_;
-  for (int i = 0; i < n; ++i) {
-    if (models_[i].fixed) continue;
-    BodyState& s = states_[i];
-    const Vec3 v1 = velocities_[i].head<3>(), w1 = velocities_[i].tail<3>();
-    s.position += h * ((1 - theta) * s.velocity + theta * v1);
-    s.orientation = rotate(s.orientation, h * ((1 - theta) * s.angular_velocity + theta * w1));
-    s.velocity = v1;
-    s.angular_velocity = w1;
-  }
+  parallel_for(n, 128, [&](size_t begin, size_t end) {
+    for (size_t i = begin; i < end; ++i) {
+      if (models_[i].fixed) continue;
+      BodyState& s = states_[i];
+      const Vec3 v1 = velocities_[i].head<3>(), w1 = velocities_[i].tail<3>();
+      s.position += h * ((1 - theta) * s.velocity + theta * v1);
+      s.orientation = rotate(s.orientation, h * ((1 - theta) * s.angular_velocity + theta * w1));
+      s.velocity = v1;
+      s.angular_velocity = w1;
+    }
+  });
   if (settings_.rigid_fragments) rigid_cluster_positions(cluster_of_, stats_.rigid.clusters, models_, states_before_, states_);
   inverse_masses_.swap(inv);
   time_ += h;

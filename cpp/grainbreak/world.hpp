@@ -1,6 +1,7 @@
 // The World: bodies, contact detection and the Moreau-Jean time step (MODEL.md §2-§4, §6).
 #pragma once
 #include <map>
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
@@ -13,6 +14,7 @@
 #include "grainbreak/stick_polish.hpp"
 #include "grainbreak/still_pairs.hpp"
 #include "grainbreak/rigid_fragments.hpp"
+#include "grainbreak/thread_pool.hpp"
 
 namespace grainbreak {
 
@@ -42,6 +44,9 @@ struct WorldSettings {
   // fixed or driven, moves as one rigid body in the contact problem; its bond impulses come from
   // a per-fragment problem (min-norm, or NLGS on its own rows where that is not admissible).
   bool rigid_fragments = false;
+  // Threads of a step's detection and assembly (docs/design.md, Threads); 0: the hardware's. Any
+  // count gives the same bits as 1, the default (a study already runs one process per core).
+  int threads = 1;
   NlgsSettings solver;                   // solver.velocity_scale is set by each step
 };
 
@@ -69,7 +74,8 @@ struct StepStats {
   int broken_points = 0;        // bond points that broke in this step
   int pairs_tested = 0;         // pairs that reached the narrow phase
   int pairs_reused = 0;         // of which reused from the last step (still_pairs.hpp)
-  double detection_seconds = 0;
+  double detection_seconds = 0;  // wall time of the broad and narrow phases
+  double assembly_seconds = 0;   // wall time of the rows' assembly (bond points and contacts)
   double solver_seconds = 0;
   RigidFragmentStats rigid;     // rigid-fragment step only (all 0 otherwise)
 };
@@ -109,6 +115,10 @@ class World {
   void set_reuse_still_pairs(bool reuse) { reuse_still_pairs_ = reuse; }
   bool reuse_still_pairs() const { return reuse_still_pairs_; }
   long long row_order_seed() const { return row_order_seed_; }
+  // Threads of detection and assembly (WorldSettings::threads; 0: the hardware's), kept by the
+  // World in a pool; InputError for a count < 0 or > max_threads. threads(): the count in use.
+  void set_threads(int threads);
+  int threads() const { return pool_ ? pool_->threads() : 1; }
 
   // Bonds: bodies must share a face (found geometrically); c_t < 0 means c_t = c_n. Stiffnesses
   // per unit area (N/m^3) make the bond elastic-brittle; none: rigid (the default); k_t alone is
@@ -149,6 +159,13 @@ class World {
   void check_pair_materials();
   void detect(const std::vector<Pose>& poses, double alert);
   void assemble(const std::vector<Pose>& poses, const std::vector<InverseMass>& inv);
+  void assemble_contacts(const std::vector<Pose>& poses, const std::vector<InverseMass>& inv);
+  // body(begin, end) on blocks of [0, n) on the World's threads (each item writes its own slots).
+  template <typename F>
+  void parallel_for(size_t n, size_t block, F&& body) {
+    if (!pool_ || n <= block) return body(size_t(0), n);
+    pool_->parallel_for(n, block, body);
+  }
   void assemble_bonds(const std::vector<Pose>& poses, const std::vector<InverseMass>& inv);
   std::vector<int> shuffle_rows();
   void unshuffle_rows(const std::vector<int>& order);
@@ -177,7 +194,10 @@ class World {
   std::vector<size_t> vertex_start_, face_start_;
   std::vector<Eigen::Vector4d> spheres_;  // per body: position at q_m and bounding radius (compact)
   std::vector<int> material_of_;          // per body: its material (compact, for pair_friction)
+  std::unique_ptr<ThreadPool> pool_;  // threads > 1 only
   std::vector<std::pair<int, int>> pairs_;
+  std::vector<std::vector<std::pair<int, int>>> pair_blocks_;  // broad phase: each block's pairs
+  std::vector<int> manifold_of_pair_;  // per pair: its manifold's index, or -1 (no point)
   std::vector<Manifold> manifolds_;
   std::vector<std::pair<int, int>> manifold_pairs_;
   std::vector<ContactRow> rows_;  // bond points first, then contact points
@@ -192,11 +212,23 @@ class World {
   std::vector<Vec3> reactions_;
   // Friction of each pair of materials (#materials by #materials), rebuilt with the materials check.
   std::vector<double> friction_table_;
-  // Scenes with bonds (assemble): the records of each fragment pair met so far in the step, as
-  // lists reused from step to step (manifold k's list: fragment_pair_rows_[fragment_pair_of_[k]]).
+  // Scenes with bonds (assemble): each fragment pair's manifolds (positions in manifold_order_),
+  // as lists reused from step to step (manifold k's: fragment_pair_manifolds_[fragment_pair_of_[k]]).
   std::vector<std::pair<uint64_t, int>> fragment_pair_keys_;
-  std::vector<int> fragment_pair_of_, record_richness_, manifold_order_;
-  std::vector<std::vector<int>> fragment_pair_rows_;
+  std::vector<int> fragment_pair_of_, manifold_order_;
+  std::vector<std::vector<int>> fragment_pair_manifolds_;
+  size_t fragment_pairs_ = 0;  // lists in use
+  // Contact assembly in three passes (assemble_contacts): each manifold's candidate rows in slots
+  // (manifold order[j]'s from slot_start_[j]), which of them are kept (serial: the duplicate
+  // test), then the kept rows, records and warm starts in place.
+  std::vector<ContactRow> slot_rows_;
+  std::vector<int> slot_start_;       // #manifolds + 1
+  std::vector<int> slot_record_;      // per slot: its record, -1 no row (fill_row refused), -2 duplicate
+  std::vector<int> manifold_records_;  // #manifolds + 1: manifold order[j]'s records from [j] to [j + 1]
+  std::vector<int> manifold_warm_;     // per manifold (in order): its points that found a warm start
+  std::vector<int> bond_start_;        // #bonds + 1: bond k's rows from bond_start_[k] (before dropping)
+  std::vector<char> bond_kept_;
+  std::vector<char> bond_broke_;       // per bond row: its point broke in this step
 
   // Warm start: world impulses of the last step's points, sorted by (a, b, feature id), with
   // their positions (points whose features changed take the nearest one's impulse).

@@ -171,6 +171,14 @@ class World:
     def reuse_still_pairs(self, arg1: bool) -> None:
         ...
     @property
+    def threads(self) -> int:
+        """
+        Threads of each step's detection and assembly (default 1; 0: the hardware's; the count in use is read back). Results are bit-identical for every count; the solver's sweep stays serial (docs/design.md, Threads). ValueError for a count < 0 or > 256.
+        """
+    @threads.setter
+    def threads(self, arg1: typing.SupportsInt | typing.SupportsIndex) -> None:
+        ...
+    @property
     def warm_start_scale(self) -> float:
         """
         Factor on the warm-start impulses of each step (default 1: the last step's impulses as they are). A quasi-static load ramp sets it to the ratio of the load to come to the last one's, so the warm start is the last solution scaled to the new load. Kept until changed.

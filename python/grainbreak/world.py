@@ -19,8 +19,11 @@ def _cross(a, b):
 class World(_core.World):
     __doc__ = _core.World.__doc__
 
-    def __init__(self, *args, **kwargs):
+    def __init__(self, *args, threads=1, **kwargs):
+        """The compiled World's arguments (the class docstring), and ``threads``: threads of each step's detection
+        and assembly (:attr:`threads`; default 1, 0 the hardware's; any count gives the same bits)."""
         super().__init__(*args, **kwargs)
+        self.threads = threads
         self._grains: list[np.ndarray] = []
         self._mass_inertia = (np.zeros(0), np.zeros((0, 3)))  # per body, extended as bodies are added
 
