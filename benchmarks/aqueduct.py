@@ -107,7 +107,7 @@ def run(path, steps, tolerance=None, exact=False, criterion=None, max_iterations
             per_step.append(time.perf_counter() - t0)
             cpu.append(time.process_time() - c0)
             s = world.solver_stats
-            detect.append(s["detection_seconds"])
+            detect.append(s["detection_seconds"] + s["assembly_seconds"])
             solve.append(s["solver_seconds"])
             contacts.append(s["contacts"])
             sweeps.append(s["iterations"])

@@ -4,8 +4,8 @@ whose pitch makes neighbouring grains touch, gravity off.
 
     .venv/bin/python benchmarks/lattice_step.py [--grains 855] [--pitch 0.036] [--steps 20]
 
-Prints bodies, bond points, contact points, pairs tested, ms per step and its detection and solver
-parts (median of the timed steps' stats), and detection time per body: what a step of the paper's
+Prints bodies, bond points, contact points, pairs tested, ms per step and its detection (broad and
+narrow phase), assembly and solver parts (median of the timed steps' stats), and detection time per body: what a step of the paper's
 oedometer costs before sweeps per step are counted (the solver's share grows with them).
 """
 from __future__ import annotations
@@ -33,7 +33,7 @@ def main(argv=None):
     for i, m in enumerate(meshes):
         offset = np.array([i % side, (i // side) % side, i // (side * side)]) * args.pitch
         world.add_grain(meshing.TetMesh(m.points + offset, m.tets), 2600.0, 1e5)
-    detect, solve, wall = [], [], []
+    detect, assemble, solve, wall = [], [], [], []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", grainbreak.ConvergenceWarning)
         world.step(3)
@@ -43,14 +43,15 @@ def main(argv=None):
             wall.append(time.perf_counter() - t0)
             stats = world.solver_stats
             detect.append(stats["detection_seconds"])
+            assemble.append(stats["assembly_seconds"])
             solve.append(stats["solver_seconds"])
     s = world.solver_stats
     print(f"{args.grains} grains: {world.num_bodies} bodies, {s['bond_points']} bond points, "
           f"{s['contacts'] - s['bond_points']} contact points, {s['pairs_tested']} pairs tested, "
           f"{s['iterations']} sweeps in the last step")
     print(f"ms per step {1e3 * statistics.median(wall):.1f}: detection {1e3 * statistics.median(detect):.1f}, "
-          f"solver {1e3 * statistics.median(solve):.1f}; detection {1e6 * statistics.median(detect) / world.num_bodies:.2f} "
-          f"us per body")
+          f"assembly {1e3 * statistics.median(assemble):.1f}, solver {1e3 * statistics.median(solve):.1f}; "
+          f"detection {1e6 * statistics.median(detect) / world.num_bodies:.2f} us per body")
 
 
 if __name__ == "__main__":

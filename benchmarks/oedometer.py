@@ -79,7 +79,7 @@ def timed_steps(world, steps, block=10, drive=None, cut=()):
                 s = world.solver_stats
                 sweeps.append(s["iterations"])
                 unconverged += not s["converged"]
-                detection += s["detection_seconds"]
+                detection += s["detection_seconds"] + s["assembly_seconds"]
                 solver += s["solver_seconds"]
             times.append(1e3 * (time.process_time() - t0) / block)
     s = world.solver_stats

@@ -61,7 +61,7 @@ int main(int argc, char** argv) {
       double d = 0, s = 0, updates = 0, it = 0;
       for (int k = 0; k < steps; ++k) {
         const StepStats& st = w.step();
-        d += st.detection_seconds;
+        d += st.detection_seconds + st.assembly_seconds;
         s += st.solver_seconds;
         updates += double(st.contacts) * std::max(st.iterations, 1);
         it += st.iterations;
