@@ -2,6 +2,7 @@
 projection of a whole run per cohesion; optionally the quick preset's rate / dt independence.
 
     python benchmarks/oedometer.py [--preset paper] [--compression-steps 60] [--check-rate]
+        [--threads N] [--coloured-sweep]
 
 Prints, and appends to benchmarks/results/intel-xeon-processor-2cpu/oedometer.csv: phase, bodies,
 contact points, bond points, sweeps per step, ms per step (median over blocks of steps), steps
@@ -97,7 +98,7 @@ def record(rows, **row):
     print("  " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()), flush=True)
 
 
-def measure(preset, compression_steps, cohesion, deposition_steps=None, **overrides):
+def measure(preset, compression_steps, cohesion, deposition_steps=None, threads=1, coloured_sweep=False, **overrides):
     params = oedometer.preset(preset, cohesion=cohesion, **overrides)
     rows = []
     print(f"{preset} preset: {params.n_grains} grains, box {params.box} m (shared 2-core machine: times contended)")
@@ -119,6 +120,7 @@ def measure(preset, compression_steps, cohesion, deposition_steps=None, **overri
     else:
         # A measured part: deposition_steps steps (not necessarily at rest), then compression from there.
         world, bodies, _ = oedometer._deposition_world(params, made["meshes"])
+        world.threads, world.coloured_sweep = threads, coloured_sweep
         p0, q0 = world.positions[bodies].copy(), world.orientations[bodies].copy()
         t0 = time.perf_counter()
         ms, sweeps, stats = timed_steps(world, deposition_steps, block=100)
@@ -130,6 +132,8 @@ def measure(preset, compression_steps, cohesion, deposition_steps=None, **overri
                kinetic_energy_J=world.kinetic_energy(bodies),
                rest_threshold_J=params.rest_energy * 9.81 * float(world.masses[bodies].sum()) * params.max_size)
     world, info = oedometer._compression_world(params, deposited)
+    world.threads, world.coloured_sweep = threads, coloured_sweep
+    print(f"World.threads {world.threads}, coloured_sweep {coloured_sweep}")
     plate = info["plate"]
     area = params.box[0] * params.box[1]
     last = {"stress": 0.0}
@@ -206,9 +210,12 @@ def main(argv=None):
     parser.add_argument("--deposition-steps", type=int, default=None,
                         help="measure only this many deposition steps, then compress the sample as it is then")
     parser.add_argument("--max-iterations", type=int, default=None, help="compression sweep limit (default: the preset's)")
+    parser.add_argument("--threads", type=int, default=1, help="World.threads of the measured steps (0: the hardware's)")
+    parser.add_argument("--coloured-sweep", action="store_true", help="World.coloured_sweep for the measured steps")
     args = parser.parse_args(argv)
     extra = {} if args.max_iterations is None else {"max_iterations": args.max_iterations}
     rows = measure(args.preset, args.compression_steps, args.cohesion, args.deposition_steps,
+                   threads=args.threads, coloured_sweep=args.coloured_sweep,
                    max_deposition_time=args.max_deposition_time, **extra)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     new = not RESULTS.exists()

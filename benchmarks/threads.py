@@ -50,8 +50,7 @@ def lattice_world(n_grains, pitch=0.036):
 
 def measure(world, counts, rounds, steps_per_round, sweep="serial"):
     """Per thread count: lists of per-step figures, the counts taking turns."""
-    if sweep != "serial":
-        world.sweep = sweep
+    world.coloured_sweep = sweep == "coloured"
     world.step(3)
     per = {t: {k: [] for k in ("wall", "cpu", "caller_cpu", "detection", "assembly", "solver", "sweeps", "rows", "bond_points")}
            for t in counts}
@@ -78,7 +77,8 @@ def main(argv=None):
     ap.add_argument("--grains", type=int, default=855, help="lattice scene: grains")
     ap.add_argument("--rounds", type=int, default=6)
     ap.add_argument("--steps-per-round", type=int, default=4)
-    ap.add_argument("--sweep", default="serial", help="World.sweep for every scene")
+    ap.add_argument("--sweep", default="serial", choices=("serial", "coloured"),
+                    help="serial: assembly order (the default); coloured: World.coloured_sweep")
     args = ap.parse_args(argv)
     counts = [int(t) for t in args.threads.split(",")]
     out = Path(__file__).resolve().parent / "results" / machine_name() / "threads.csv"

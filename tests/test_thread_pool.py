@@ -103,3 +103,46 @@ def test_world_with_threads_steps_in_a_forked_child():
     child.join(timeout=60)
     assert child.exitcode == 0
     assert result == run(world, 30)
+
+
+def test_coloured_sweep_same_bits_for_every_thread_count():
+    """World.coloured_sweep: colours solved in order, a colour's rows at once on the threads."""
+    def coloured(threads):
+        world = bonded_pile(threads)
+        world.coloured_sweep = True
+        return run(world, 40) + (world.solver_stats["colours"],)
+
+    first = coloured(1)
+    assert first[3] > 1 and first[1]["contacts"] > 1000
+    assert coloured(2) == first and coloured(3) == first
+
+
+def test_coloured_sweep_keeps_a_stack_at_rest():
+    """A stack of 8 boxes under gravity stays where it stands with the coloured sweep, as with the
+    assembly order (measured: 2.5e-9 and 2.8e-9 m after 300 steps; the cold first step of both ends
+    at the sweep limit)."""
+    for coloured in (False, True):
+        world, boxes = scenes.box_stack(8, criterion="velocity", tolerance=1e-6, max_iterations=10_000, threads=2)
+        world.coloured_sweep = coloured
+        x0 = world.positions[boxes].copy()
+        hash_, stats, _ = run(world, 300)
+        assert stats["iterations"] < 10_000
+        assert np.abs(world.positions[boxes] - x0).max() < 1e-7 * 0.1, coloured
+
+
+def test_coloured_sweep_refuses_what_it_does_not_cover():
+    def step(**kwargs):
+        world, _ = scenes.drop(n_tetrahedra=4, n_boxes=2, seed=1, **kwargs)
+        world.coloured_sweep = True
+        return world
+
+    world = step()
+    world.row_order_seed = 3
+    with pytest.raises(ValueError, match="row_order_seed"):
+        world.step()
+    world = step()
+    world.set_solver(method="hybrid")
+    with pytest.raises(ValueError, match="hybrid"):
+        world.step()
+    with pytest.raises(ValueError, match="rigid_fragments"):
+        step(rigid_fragments=True).step()

@@ -339,6 +339,12 @@ void bind_world(py::module_& m) {
                     "Threads of each step's detection and assembly (default 1; 0: the hardware's; the "
                     "count in use is read back). Results are bit-identical for every count; the solver's "
                     "sweep stays serial (docs/design.md, Threads). ValueError for a count < 0 or > 256.")
+      .def_property("coloured_sweep", &World::coloured_sweep, &World::set_coloured_sweep,
+                    "False (default): NLGS sweeps the rows in assembly order. True: colour by colour (no two "
+                    "rows of a colour move the same body), a colour's rows at once on the World's threads: the "
+                    "same bits for every thread count, but not those of the default order (docs/design.md, "
+                    "Threads). NLGS on the coupled step only (step raises ValueError with the hybrid solver, "
+                    "rigid_fragments or a row_order_seed). solver_stats['colours']: the last step's colours.")
       .def_property("warm_start_scale", &World::warm_start_scale, &World::set_warm_start_scale,
                     "Factor on the warm-start impulses of each step (default 1: the last step's impulses "
                     "as they are). A quasi-static load ramp sets it to the ratio of the load to come to the "
@@ -362,6 +368,7 @@ void bind_world(py::module_& m) {
                                d["pairs_reused"] = s.pairs_reused;
                                d["detection_seconds"] = s.detection_seconds;
                                d["assembly_seconds"] = s.assembly_seconds;
+                               d["colours"] = w.colours();
                                d["solver_seconds"] = s.solver_seconds;
                                d["clusters"] = s.rigid.clusters;
                                d["global_rows"] = s.rigid.global_rows;

@@ -2,6 +2,7 @@
 #include "grainbreak/nlgs.hpp"
 
 #include "grainbreak/stick_polish.hpp"
+#include "grainbreak/thread_pool.hpp"
 
 #include <algorithm>
 #include <cfloat>
@@ -217,7 +218,8 @@ bool unload_open_point(std::vector<ContactRow>& rows, int k, const Vec3& uk, con
 constexpr std::size_t prefetch_ahead = 2;
 
 NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const std::vector<InverseMass>& inv,
-                      const NlgsSettings& settings, const RowGroups* groups, StickPolish* polish) {
+                      const NlgsSettings& settings, const RowGroups* groups, StickPolish* polish,
+                      const SweepColours* colours) {
   NlgsResult result;
   if (rows.empty()) return result;
   // Warm start: the velocities start from the free ones plus the warm-start impulses' effect.
@@ -242,14 +244,9 @@ NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const
     // manifold's closed points already hold the bodies; far from it (a cold start) it moved the
     // aqueduct's blocks more (docs/design.md).
     const bool hand_over = groups && last_error <= 10 * settings.tolerance;
-    for (std::size_t k = 0; k < rows.size(); ++k) {
+    // One row's local solve, u = W r + q_loc with the other points' impulses frozen.
+    const auto solve_row = [&](std::size_t k) {
       ContactRow& row = rows[k];
-      // The rows stream through the cache once per sweep: ask for one a few rows ahead.
-      if (k + prefetch_ahead < rows.size()) {
-        const char* ahead = reinterpret_cast<const char*>(&rows[k + prefetch_ahead]);
-        for (std::size_t line = 0; line < sizeof(ContactRow); line += 64) __builtin_prefetch(ahead + line);
-      }
-      // Local problem u = W r + q_loc with the other points' impulses frozen.
       Vec3 u = local_velocity(row, v);
       if (hand_over && u[0] > open_threshold && row.r[0] > 0 && groups->group_of[k] >= 0 &&
           unload_open_point(rows, int(k), u, *groups, inv, v))
@@ -268,6 +265,27 @@ NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const
       const Vec3 dr = r - row.r;
       row.r = r;
       apply_impulse(row, dr, inv, v);
+    };
+    // Rows [begin, end) in order. The rows stream through the cache once per sweep: ask for one a
+    // few rows ahead.
+    const auto sweep = [&](std::size_t begin, std::size_t end) {
+      for (std::size_t k = begin; k < end; ++k) {
+        if (k + prefetch_ahead < end) {
+          const char* ahead = reinterpret_cast<const char*>(&rows[k + prefetch_ahead]);
+          for (std::size_t line = 0; line < sizeof(ContactRow); line += 64) __builtin_prefetch(ahead + line);
+        }
+        solve_row(k);
+      }
+    };
+    if (!colours || !colours->pool) {
+      sweep(0, rows.size());
+    } else {
+      const std::vector<int>& offsets = *colours->offsets;
+      for (std::size_t c = 0; c + 1 < offsets.size(); ++c) {
+        const std::size_t first = std::size_t(offsets[c]);
+        colours->pool->parallel_for(std::size_t(offsets[c + 1]) - first, 256,
+                                    [&](std::size_t b, std::size_t e) { sweep(first + b, first + e); });
+      }
     }
     ++result.iterations;
     if (result.iterations < next_check && result.iterations < settings.max_iterations) continue;

@@ -8,6 +8,7 @@
 namespace grainbreak {
 
 class StickPolish;
+class ThreadPool;
 
 // One point of the step's problem between bodies a and b, with its local frame (n, t1, t2) and
 // lever arms ra, rb from the centres of mass:
@@ -136,9 +137,16 @@ struct RowGroups {
 // tolerance, a loaded point of a face manifold that its law wants open (u~_n > tolerance x V: a
 // positive gap the bodies do not close) hands its impulse to the manifold's closed points when
 // they can carry it with the same resultant force and moment (so no velocity changes; docs/design.md).
+// With `colours` (the rows sorted by colour, row_colouring.hpp), each sweep solves the colours
+// in order and a colour's rows at once on the pool's threads: the same bits for every thread count.
+struct SweepColours {
+  const std::vector<int>* offsets = nullptr;  // colour c: rows offsets[c] .. offsets[c + 1] - 1
+  ThreadPool* pool = nullptr;                 // none: the caller's thread only
+};
 NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& velocities,
                       const std::vector<InverseMass>& inverse_masses, const NlgsSettings& settings,
-                      const RowGroups* groups = nullptr, StickPolish* polish = nullptr);
+                      const RowGroups* groups = nullptr, StickPolish* polish = nullptr,
+                      const SweepColours* colours = nullptr);
 
 // Siconos' error (MODEL.md §6) of the current impulses and velocities (shifted variables on bond
 // points); `scale` receives the normalisation max(|q|, |r|, |u|), floored at the round-off of the

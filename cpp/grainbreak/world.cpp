@@ -5,6 +5,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <new>
 #include <numeric>
 
 #include "grainbreak/row_problem.hpp"
@@ -367,8 +368,10 @@ void World::assemble_bonds(const std::vector<Pose>& poses, const std::vector<Inv
     const bool assembled = bond.active() && !(immovable(bond.a) && immovable(bond.b));
     bond_start_[k + 1] = bond_start_[k] + (assembled ? int(bond.points.size()) : 0);
   }
+  // rows_ (the buffer of two steps ago, still_pairs.hpp keep_rows) is only grown: a shrink and a
+  // regrowth would construct the contact rows once more before they are written.
   const size_t total = size_t(bond_start_.back());
-  rows_.resize(total);
+  if (rows_.size() < total) rows_.resize(total);
   bond_rows_.resize(total);
   bond_kept_.resize(total);
   parallel_for(bonds_.size(), 64, [&](size_t begin, size_t end) {
@@ -387,8 +390,8 @@ void World::assemble_bonds(const std::vector<Pose>& poses, const std::vector<Inv
         const size_t slot = size_t(bond_start_[k]) + p;
         const Vec3 xa = poses[a].x + poses[a].R * bp.local_a;
         const Vec3 xb = poses[b].x + poses[b].R * bp.local_b;
-        ContactRow& row = rows_[slot];
-        row = ContactRow();
+        // A fresh row, as emplace_back() makes it (ContactRow is trivially destructible).
+        ContactRow& row = *new (&rows_[slot]) ContactRow();
         bond_kept_[slot] = fill_row(row, a, b, C, 0.5 * (xa + xb), n.dot(xb - xa), poses, inv);
         if (!bond_kept_[slot]) continue;
         if (bp.intact) {
@@ -423,8 +426,7 @@ void World::assemble_bonds(const std::vector<Pose>& poses, const std::vector<Inv
     if (kept != i) rows_[kept] = rows_[i], bond_rows_[kept] = bond_rows_[i];
     ++kept;
   }
-  rows_.resize(kept);
-  bond_rows_.resize(kept);
+  bond_rows_.resize(kept);  // rows_ from kept on: the contact rows' (assemble_contacts)
 }
 
 void World::assemble(const std::vector<Pose>& poses, const std::vector<InverseMass>& inv) {
@@ -475,13 +477,14 @@ void World::assemble_contacts(const std::vector<Pose>& poses, const std::vector<
     for (size_t j = 0; j < nm; ++j) fragment_pair_manifolds_[fragment_pair_of_[order[j]]].push_back(int(j));
     fragment_pairs_ = size_t(lists);
   }
-  // 1. Every point's candidate row in its slot (any thread). A still pair's row is the last
+  // 1. Every point's candidate row in its slot, rows_[nb + s] (any thread). A still pair's row is the last
   // step's, its step state reset (still_pairs.hpp); any other row is built (a row is 560 bytes).
   // slot_record_: 0 a row, -1 none (the last step's had none, or it would carry no impulse).
   slot_start_.resize(nm + 1);
   slot_start_[0] = 0;
   for (size_t j = 0; j < nm; ++j) slot_start_[j + 1] = slot_start_[j] + manifolds_[order[j]].count;
-  slot_rows_.resize(size_t(slot_start_[nm]));
+  const size_t nb = bond_rows_.size();
+  rows_.resize(nb + size_t(slot_start_[nm]));  // slot s is rows_[nb + s] until the kept rows move down
   slot_record_.resize(size_t(slot_start_[nm]));
   parallel_for(nm, 32, [&](size_t begin, size_t end) {
     for (size_t j = begin; j < end; ++j) {
@@ -495,7 +498,7 @@ void World::assemble_contacts(const std::vector<Pose>& poses, const std::vector<
       C << m.normal, t1, t2;
       for (int p = 0; p < m.count; ++p) {
         const int s = slot_start_[j] + p;
-        ContactRow& row = slot_rows_[s];
+        ContactRow& row = rows_[nb + s];
         const int previous = still_pairs_.row(k, p);
         const bool same = previous >= 0 && still_pairs_.previous_row(previous).mu == mu;
         slot_record_[s] = -1;
@@ -507,7 +510,7 @@ void World::assemble_contacts(const std::vector<Pose>& poses, const std::vector<
           row.slip_rate = 0;
           row.q = local_velocity(row, velocities_);
         } else {
-          row = ContactRow();
+          new (&row) ContactRow();
           if (!fill_row(row, a, b, C, m.points[p].point, m.points[p].gap, poses, inv)) continue;
           row.mu = mu;
           row.local = make_local_problem(row.local.W, row.mu);
@@ -559,10 +562,14 @@ void World::assemble_contacts(const std::vector<Pose>& poses, const std::vector<
   // The step's records, warm-start entries and rows (bond points first); each manifold's run of
   // the warm-start table and, for a face manifold (3 or 4 points), its group for NLGS
   // (solve_nlgs: open loaded points).
-  const size_t nb = rows_.size();
+  // The kept rows move down to their records' places (serial, in order: a row moves at most to a
+  // place already passed; nothing moves when every slot is kept).
+  if (records < slot_start_[nm])
+    for (int s = 0; s < slot_start_[nm]; ++s)
+      if (slot_record_[s] >= 0 && slot_record_[s] != s) rows_[nb + slot_record_[s]] = rows_[nb + s];
+  rows_.resize(nb + records);
   records_.resize(records);
   warm_next_.resize(records);
-  rows_.resize(nb + records);
   warm_runs_.clear();
   groups_.group_of.clear();
   groups_.offsets.assign(1, 0);
@@ -602,7 +609,6 @@ void World::assemble_contacts(const std::vector<Pose>& poses, const std::vector<
         if (record < 0) continue;
         const ManifoldPoint& mp = m.points[p];
         ContactRow& row = rows_[nb + record];
-        row = slot_rows_[s];
         still_pairs_.set_row(k, p, int(nb) + record);
         // Warm start by feature identity from the last step's world impulse.
         const auto it = std::lower_bound(first, last, mp.feature_id,
@@ -729,17 +735,36 @@ std::vector<int> World::shuffle_rows() {
   order.resize(rows_.size());
   for (size_t i = 0; i < order.size(); ++i) order[i] = int(i);
   for (size_t i = order.size() - 1; i > 0; --i) std::swap(order[i], order[next() % (i + 1)]);
-  shuffled_.resize(rows_.size());
-  for (size_t i = 0; i < order.size(); ++i) shuffled_[i] = rows_[order[i]];
-  rows_.swap(shuffled_);
+  permute_rows(order);
   return order;
+}
+
+// Coloured sweep: sorts rows_ by colour (row_colouring.hpp) and returns the order, as shuffle_rows.
+std::vector<int> World::colour_order() {
+  if (row_order_seed_ >= 0) throw InputError("World: coloured_sweep and row_order_seed exclude each other");
+  if (settings_.solver.method != SolverMethod::nlgs || settings_.rigid_fragments)
+    throw InputError("World: coloured_sweep needs the NLGS solver on the coupled step (not hybrid, not rigid_fragments)");
+  colour_rows(rows_, num_bodies(), colours_);
+  permute_rows(colours_.order);
+  return colours_.order;
+}
+
+// rows_[i] becomes the old rows_[order[i]].
+void World::permute_rows(const std::vector<int>& order) {
+  shuffled_.resize(rows_.size());
+  parallel_for(order.size(), 512, [&](size_t begin, size_t end) {
+    for (size_t i = begin; i < end; ++i) shuffled_[i] = rows_[order[i]];
+  });
+  rows_.swap(shuffled_);
 }
 
 // Puts the solved rows back in assembly order (bond rows first, then contacts), as the output expects.
 void World::unshuffle_rows(const std::vector<int>& order) {
   if (order.empty()) return;
   shuffled_.resize(rows_.size());
-  for (size_t i = 0; i < order.size(); ++i) shuffled_[order[i]] = rows_[i];
+  parallel_for(order.size(), 512, [&](size_t begin, size_t end) {
+    for (size_t i = begin; i < end; ++i) shuffled_[order[i]] = rows_[i];
+  });
   rows_.swap(shuffled_);
 }
 
@@ -793,7 +818,7 @@ const StepStats& World::step() {
 
   // NLGS.
   const auto t_solve = Clock::now();
-  const std::vector<int> order = shuffle_rows();
+  const std::vector<int> order = coloured_sweep_ ? colour_order() : shuffle_rows();
   // Face-manifold groups (velocity criterion only, docs/design.md), in the solved order: row i of
   // the solved rows is assembled row order[i].
   const bool velocity_criterion = settings_.solver.criterion == StopCriterion::velocity;
@@ -818,6 +843,7 @@ const StepStats& World::step() {
   NlgsSettings solver = settings_.solver;
   solver.velocity_scale = velocity_scale();
   NlgsResult res;
+  const SweepColours sweep_colours{&colours_.offsets, pool_.get()};
   if (settings_.rigid_fragments) {
     const int clusters = rigid_clusters(fragments(), models_, drives_, bonds_, cluster_of_);
     res = solve_rigid_fragments(rows_, velocities_, inv, models_, poses, cluster_of_, clusters, solver,
@@ -825,7 +851,8 @@ const StepStats& World::step() {
   } else {
     res = settings_.solver.method == SolverMethod::hybrid
               ? solve_rows_hybrid(rows_, velocities_, inv, solver)
-              : solve_nlgs(rows_, velocities_, inv, solver, velocity_criterion ? &groups_ : nullptr, &polish_);
+              : solve_nlgs(rows_, velocities_, inv, solver, velocity_criterion ? &groups_ : nullptr, &polish_,
+                           coloured_sweep_ ? &sweep_colours : nullptr);
   }
   unshuffle_rows(order);
   if (!order.empty() && res.worst_row >= 0) res.worst_row = order[res.worst_row];
@@ -858,12 +885,14 @@ const StepStats& World::step() {
   // Each point's world impulse and, for a bond point, its breaking (any thread), then the
   // reactions summed in row order.
   bond_broke_.resize(nb);
+  row_impulses_.resize(rows_.size());
   parallel_for(nb, 256, [&](size_t begin, size_t end) {
     for (size_t k = begin; k < end; ++k) {
       const ContactRow& row = rows_[k];
       BondPoint& bp = bonds_[bond_rows_[k].first].points[bond_rows_[k].second];
       bp.impulse = world_impulse(row, row.r);
       bp.status = row.status;
+      row_impulses_[k] = {row.a, row.b, bp.impulse};
       bond_broke_[k] = 0;
       // Breaking, from the converged step and irreversible: an intact point whose status is not
       // stick (open: at the tension limit; slide: on the cone). The motion rule also asks that the
@@ -887,20 +916,14 @@ const StepStats& World::step() {
       rec.impulse = row.r;
       rec.status = row.status;
       warm_next_[k].impulse = world_impulse(row, row.r);
+      row_impulses_[nb + k] = {row.a, row.b, warm_next_[k].impulse};
     }
   });
-  for (size_t k = 0; k < nb; ++k) {
-    const ContactRow& row = rows_[k];
-    const Vec3& P = bonds_[bond_rows_[k].first].points[bond_rows_[k].second].impulse;
-    reactions_[row.b] += P / h;
-    reactions_[row.a] -= P / h;
-    stats_.broken_points += bond_broke_[k];
-  }
+  for (size_t k = 0; k < nb; ++k) stats_.broken_points += bond_broke_[k];
   if (stats_.broken_points > 0) fragments_dirty_ = true;
-  for (size_t k = 0; k < records_.size(); ++k) {
-    const Vec3& P = warm_next_[k].impulse;
-    reactions_[records_[k].body_b] += P / h;
-    reactions_[records_[k].body_a] -= P / h;
+  for (const RowImpulse& p : row_impulses_) {
+    reactions_[p.b] += p.impulse / h;
+    reactions_[p.a] -= p.impulse / h;
   }
   // The next step's table, sorted by (pair, feature). Each manifold's entries are one run of one
   // pair (a pair has one manifold) with distinct feature ids, so sorting the runs by pair and each

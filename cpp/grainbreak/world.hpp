@@ -14,6 +14,7 @@
 #include "grainbreak/stick_polish.hpp"
 #include "grainbreak/still_pairs.hpp"
 #include "grainbreak/rigid_fragments.hpp"
+#include "grainbreak/row_colouring.hpp"
 #include "grainbreak/thread_pool.hpp"
 
 namespace grainbreak {
@@ -119,6 +120,14 @@ class World {
   // World in a pool; InputError for a count < 0 or > max_threads. threads(): the count in use.
   void set_threads(int threads);
   int threads() const { return pool_ ? pool_->threads() : 1; }
+  // Coloured sweep (opt-in; docs/design.md, Threads): each step's rows solved colour by colour
+  // (row_colouring.hpp), a colour's rows at once on the World's threads. The same bits for every
+  // thread count, but another order than the assembly's, so other results than the default.
+  // NLGS on the coupled step only: with the hybrid solver, the rigid-fragment step or a row-order
+  // seed, step() raises InputError.
+  void set_coloured_sweep(bool coloured) { coloured_sweep_ = coloured; }
+  bool coloured_sweep() const { return coloured_sweep_; }
+  int colours() const { return coloured_sweep_ ? int(colours_.offsets.size()) - 1 : 0; }  // in the last step
 
   // Bonds: bodies must share a face (found geometrically); c_t < 0 means c_t = c_n. Stiffnesses
   // per unit area (N/m^3) make the bond elastic-brittle; none: rigid (the default); k_t alone is
@@ -168,6 +177,8 @@ class World {
   }
   void assemble_bonds(const std::vector<Pose>& poses, const std::vector<InverseMass>& inv);
   std::vector<int> shuffle_rows();
+  std::vector<int> colour_order();
+  void permute_rows(const std::vector<int>& order);
   void unshuffle_rows(const std::vector<int>& order);
   bool fill_row(ContactRow& row, int a, int b, const Mat3& frame, const Vec3& point, double gap,
                 const std::vector<Pose>& poses, const std::vector<InverseMass>& inv) const;
@@ -219,9 +230,8 @@ class World {
   std::vector<std::vector<int>> fragment_pair_manifolds_;
   size_t fragment_pairs_ = 0;  // lists in use
   // Contact assembly in three passes (assemble_contacts): each manifold's candidate rows in slots
-  // (manifold order[j]'s from slot_start_[j]), which of them are kept (serial: the duplicate
-  // test), then the kept rows, records and warm starts in place.
-  std::vector<ContactRow> slot_rows_;
+  // (manifold order[j]'s from slot_start_[j]), which of them are kept (the duplicate test), then
+  // the kept rows, records and warm starts in place.
   std::vector<int> slot_start_;       // #manifolds + 1
   std::vector<int> slot_record_;      // per slot: its record, -1 no row (fill_row refused), -2 duplicate
   std::vector<int> manifold_records_;  // #manifolds + 1: manifold order[j]'s records from [j] to [j + 1]
@@ -229,6 +239,11 @@ class World {
   std::vector<int> bond_start_;        // #bonds + 1: bond k's rows from bond_start_[k] (before dropping)
   std::vector<char> bond_kept_;
   std::vector<char> bond_broke_;       // per bond row: its point broke in this step
+  struct RowImpulse {
+    int a, b;
+    Vec3 impulse;  // world impulse on b (a gets its opposite), N s
+  };
+  std::vector<RowImpulse> row_impulses_;  // per row of the step, for the reactions
 
   // Warm start: world impulses of the last step's points, sorted by (a, b, feature id), with
   // their positions (points whose features changed take the nearest one's impulse).
@@ -251,6 +266,8 @@ class World {
   double warm_start_scale_ = 1.0;
   long long row_order_seed_ = -1;       // < 0: rows solved in assembly order
   std::vector<ContactRow> shuffled_;   // work array of shuffle_rows
+  bool coloured_sweep_ = false;
+  RowColours colours_;                 // the last step's (coloured sweep)
   mutable double default_alert_ = -1;  // the default alert, computed once per set of bodies
   StepStats stats_;
   double time_ = 0;

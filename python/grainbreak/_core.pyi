@@ -171,6 +171,14 @@ class World:
     def reuse_still_pairs(self, arg1: bool) -> None:
         ...
     @property
+    def coloured_sweep(self) -> bool:
+        """
+        False (default): NLGS sweeps the rows in assembly order. True: colour by colour (no two rows of a colour move the same body), a colour's rows at once on the World's threads: the same bits for every thread count, but not those of the default order (docs/design.md, Threads). NLGS on the coupled step only (step raises ValueError with the hybrid solver, rigid_fragments or a row_order_seed). solver_stats['colours']: the last step's colours.
+        """
+    @coloured_sweep.setter
+    def coloured_sweep(self, arg1: bool) -> None:
+        ...
+    @property
     def threads(self) -> int:
         """
         Threads of each step's detection and assembly (default 1; 0: the hardware's; the count in use is read back). Results are bit-identical for every count; the solver's sweep stays serial (docs/design.md, Threads). ValueError for a count < 0 or > 256.
