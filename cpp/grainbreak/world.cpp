@@ -2,6 +2,7 @@
 #include "grainbreak/world.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -477,51 +478,21 @@ void World::assemble_contacts(const std::vector<Pose>& poses, const std::vector<
     for (size_t j = 0; j < nm; ++j) fragment_pair_manifolds_[fragment_pair_of_[order[j]]].push_back(int(j));
     fragment_pairs_ = size_t(lists);
   }
-  // 1. Every point's candidate row in its slot, rows_[nb + s] (any thread). A still pair's row is the last
-  // step's, its step state reset (still_pairs.hpp); any other row is built (a row is 560 bytes).
-  // slot_record_: 0 a row, -1 none (the last step's had none, or it would carry no impulse).
+  // Slot s (manifold order[j]'s points from slot_start_[j]) is rows_[nb + s] until the kept rows
+  // move down. slot_record_: 0 a row (to build, or built), -1 none (the last step's had none, or
+  // it would carry no impulse), -2 a duplicate (not built).
   slot_start_.resize(nm + 1);
   slot_start_[0] = 0;
   for (size_t j = 0; j < nm; ++j) slot_start_[j + 1] = slot_start_[j] + manifolds_[order[j]].count;
   const size_t nb = bond_rows_.size();
-  rows_.resize(nb + size_t(slot_start_[nm]));  // slot s is rows_[nb + s] until the kept rows move down
+  rows_.resize(nb + size_t(slot_start_[nm]));
   slot_record_.resize(size_t(slot_start_[nm]));
-  parallel_for(nm, 32, [&](size_t begin, size_t end) {
-    for (size_t j = begin; j < end; ++j) {
-      const int k = order[j];
-      const Manifold& m = manifolds_[k];
-      const auto [a, b] = manifold_pairs_[k];
-      const double mu = pair_friction(a, b);
-      Mat3 C;
-      Vec3 t1, t2;
-      tangent_basis(m.normal, t1, t2);
-      C << m.normal, t1, t2;
-      for (int p = 0; p < m.count; ++p) {
-        const int s = slot_start_[j] + p;
-        ContactRow& row = rows_[nb + s];
-        const int previous = still_pairs_.row(k, p);
-        const bool same = previous >= 0 && still_pairs_.previous_row(previous).mu == mu;
-        slot_record_[s] = -1;
-        if (!same && previous == -1) continue;
-        if (same) {
-          row = still_pairs_.previous_row(previous);
-          row.r.setZero();
-          row.status = ContactStatus::open;
-          row.slip_rate = 0;
-          row.q = local_velocity(row, velocities_);
-        } else {
-          new (&row) ContactRow();
-          if (!fill_row(row, a, b, C, m.points[p].point, m.points[p].gap, poses, inv)) continue;
-          row.mu = mu;
-          row.local = make_local_problem(row.local.W, row.mu);
-        }
-        slot_record_[s] = 0;
-      }
-    }
-  });
-  // 2. Which rows are kept: a point of a fragment pair that a kept point of the same pair, before
-  // it in order, already holds is a duplicate (any thread: one fragment pair at a time), -2.
-  if (!bonds_.empty()) {
+  for (size_t j = 0; j < nm; ++j)
+    for (int p = 0; p < manifolds_[order[j]].count; ++p)
+      slot_record_[slot_start_[j] + p] = still_pairs_.row(order[j], p) == -1 ? -1 : 0;
+  // The duplicate test: a point of a fragment pair that a kept point of the same pair, before it
+  // in order, already holds is a duplicate (any thread: one fragment pair at a time).
+  const auto mark_duplicates = [&]() {
     parallel_for(fragment_pairs_, 16, [&](size_t begin, size_t end) {
       std::vector<std::pair<int, int>> kept;  // (manifold, point) of the fragment pair's kept points
       for (size_t l = begin; l < end; ++l) {
@@ -549,6 +520,60 @@ void World::assemble_contacts(const std::vector<Pose>& poses, const std::vector<
         }
       }
     });
+  };
+  // Builds the rows of the slots marked `which` (any thread): a still pair's row is the last
+  // step's, its step state reset (still_pairs.hpp); any other row is built (a row is 560 bytes).
+  // Returns whether a row would carry no impulse (its slot becomes -1, the others 0).
+  const auto build = [&](int which) {
+    std::atomic<bool> refused{false};
+    parallel_for(nm, 32, [&](size_t begin, size_t end) {
+      for (size_t j = begin; j < end; ++j) {
+        const int k = order[j];
+        const Manifold& m = manifolds_[k];
+        const auto [a, b] = manifold_pairs_[k];
+        const double mu = pair_friction(a, b);
+        Mat3 C;
+        Vec3 t1, t2;
+        tangent_basis(m.normal, t1, t2);
+        C << m.normal, t1, t2;
+        for (int p = 0; p < m.count; ++p) {
+          const int s = slot_start_[j] + p;
+          if (slot_record_[s] != which) continue;
+          ContactRow& row = rows_[nb + s];
+          const int previous = still_pairs_.row(k, p);
+          slot_record_[s] = 0;
+          if (previous >= 0 && still_pairs_.previous_row(previous).mu == mu) {
+            row = still_pairs_.previous_row(previous);
+            row.r.setZero();
+            row.status = ContactStatus::open;
+            row.slip_rate = 0;
+            row.q = local_velocity(row, velocities_);
+            continue;
+          }
+          new (&row) ContactRow();
+          if (!fill_row(row, a, b, C, m.points[p].point, m.points[p].gap, poses, inv)) {
+            slot_record_[s] = -1;
+            refused = true;
+            continue;
+          }
+          row.mu = mu;
+          row.local = make_local_problem(row.local.W, row.mu);
+        }
+      }
+    });
+    return refused.load();
+  };
+  // Duplicates are found before their rows are built, taking every row to carry an impulse. Where
+  // one does not (rare: fill_row refuses it), the duplicates it may have hidden are built too and
+  // the test is made again on what is known then: the same rows as a test after building all.
+  if (bonds_.empty()) {
+    build(0);
+  } else {
+    mark_duplicates();
+    if (build(0)) {
+      build(-2);
+      mark_duplicates();
+    }
   }
   // Records numbered in order: slot_record_ becomes each kept slot's record.
   manifold_records_.resize(nm + 1);
