@@ -257,18 +257,20 @@ void World::detect(const std::vector<Pose>& poses, double alert) {
   const auto skip = [&](int a, int b) { return fragment[a] == fragment[b] || (immovable(a) && immovable(b)); };
   // The grid's pairs by blocks of bodies, concatenated in block order: find_pairs' list.
   broad_phase_.build(boxes_);
-  constexpr int bodies_per_block = 512;
+  // One thread: one block, written straight into pairs_ (no copy).
+  const int bodies_per_block = pool_ ? 512 : std::max(n, 1);
   const size_t blocks = (size_t(n) + bodies_per_block - 1) / bodies_per_block;
-  if (pair_blocks_.size() < blocks) pair_blocks_.resize(blocks);
+  pairs_.clear();
+  if (blocks > 1 && pair_blocks_.size() < blocks) pair_blocks_.resize(blocks);
   parallel_for(blocks, 1, [&](size_t begin, size_t end) {
     for (size_t k = begin; k < end; ++k) {
-      pair_blocks_[k].clear();
-      broad_phase_.grid_pairs(boxes_, skip, int(k) * bodies_per_block, std::min(n, int(k + 1) * bodies_per_block),
-                              pair_blocks_[k]);
+      std::vector<std::pair<int, int>>& out = blocks > 1 ? pair_blocks_[k] : pairs_;
+      out.clear();
+      broad_phase_.grid_pairs(boxes_, skip, int(k) * bodies_per_block, std::min(n, int(k + 1) * bodies_per_block), out);
     }
   });
-  pairs_.clear();
-  for (size_t k = 0; k < blocks; ++k) pairs_.insert(pairs_.end(), pair_blocks_[k].begin(), pair_blocks_[k].end());
+  if (blocks > 1)
+    for (size_t k = 0; k < blocks; ++k) pairs_.insert(pairs_.end(), pair_blocks_[k].begin(), pair_blocks_[k].end());
   broad_phase_.large_pairs(boxes_, skip, pairs_);
   stats_.pairs_tested = int(pairs_.size());
   // The bodies' rotated vertices and normals, for a pre-test that skips the pairs collide() would
