@@ -245,7 +245,8 @@ NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const
     // aqueduct's blocks more (docs/design.md).
     const bool hand_over = groups && last_error <= 10 * settings.tolerance;
     // One row's local solve, u = W r + q_loc with the other points' impulses frozen.
-    const auto solve_row = [&](std::size_t k) {
+    // Inlined into the serial sweep (a call per row there cost the step ~5 % of its CPU).
+    const auto solve_row = [&](std::size_t k) GRAINBREAK_ALWAYS_INLINE {
       ContactRow& row = rows[k];
       Vec3 u = local_velocity(row, v);
       if (hand_over && u[0] > open_threshold && row.r[0] > 0 && groups->group_of[k] >= 0 &&
@@ -268,7 +269,7 @@ NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& v, const
     };
     // Rows [begin, end) in order. The rows stream through the cache once per sweep: ask for one a
     // few rows ahead.
-    const auto sweep = [&](std::size_t begin, std::size_t end) {
+    const auto sweep = [&](std::size_t begin, std::size_t end) GRAINBREAK_ALWAYS_INLINE {
       for (std::size_t k = begin; k < end; ++k) {
         if (k + prefetch_ahead < end) {
           const char* ahead = reinterpret_cast<const char*>(&rows[k + prefetch_ahead]);

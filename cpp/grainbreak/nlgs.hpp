@@ -36,6 +36,14 @@ struct ContactRow {
   Vec3 r = Vec3::Zero();      // impulse (n, t1, t2), warm-started
 };
 
+// The sweep's small functions inlined where they are used (GCC and Clang; elsewhere left to the
+// compiler): a call per row in the serial sweep cost the step several % of its CPU.
+#if defined(__GNUC__)
+#define GRAINBREAK_ALWAYS_INLINE __attribute__((always_inline))
+#else
+#define GRAINBREAK_ALWAYS_INLINE
+#endif
+
 // Body a's and body b's parts of the point's local velocity.
 inline Vec3 velocity_from_a(const ContactRow& row, const Vec6& va) {
   return -(row.basis * va.head<3>() + row.arm_a * va.tail<3>());
@@ -45,7 +53,7 @@ inline Vec3 velocity_from_b(const ContactRow& row, const Vec6& vb) {
 }
 
 // The point's local velocity u for body velocities v.
-inline Vec3 local_velocity(const ContactRow& row, const std::vector<Vec6>& v) {
+GRAINBREAK_ALWAYS_INLINE inline Vec3 local_velocity(const ContactRow& row, const std::vector<Vec6>& v) {
   Vec3 u = row.bias;
   if (row.a_moves) u += velocity_from_a(row, v[row.a]);
   if (row.b_moves) u += velocity_from_b(row, v[row.b]);
