@@ -8,6 +8,7 @@
 namespace grainbreak {
 
 class StickPolish;
+class ThreadPool;
 
 // One point of the step's problem between bodies a and b, with its local frame (n, t1, t2) and
 // lever arms ra, rb from the centres of mass:
@@ -35,6 +36,14 @@ struct ContactRow {
   Vec3 r = Vec3::Zero();      // impulse (n, t1, t2), warm-started
 };
 
+// The sweep's small functions inlined where they are used (GCC and Clang; elsewhere left to the
+// compiler): a call per row in the serial sweep cost the step several % of its CPU.
+#if defined(__GNUC__)
+#define GRAINBREAK_ALWAYS_INLINE __attribute__((always_inline))
+#else
+#define GRAINBREAK_ALWAYS_INLINE
+#endif
+
 // Body a's and body b's parts of the point's local velocity.
 inline Vec3 velocity_from_a(const ContactRow& row, const Vec6& va) {
   return -(row.basis * va.head<3>() + row.arm_a * va.tail<3>());
@@ -44,7 +53,7 @@ inline Vec3 velocity_from_b(const ContactRow& row, const Vec6& vb) {
 }
 
 // The point's local velocity u for body velocities v.
-inline Vec3 local_velocity(const ContactRow& row, const std::vector<Vec6>& v) {
+GRAINBREAK_ALWAYS_INLINE inline Vec3 local_velocity(const ContactRow& row, const std::vector<Vec6>& v) {
   Vec3 u = row.bias;
   if (row.a_moves) u += velocity_from_a(row, v[row.a]);
   if (row.b_moves) u += velocity_from_b(row, v[row.b]);
@@ -137,9 +146,16 @@ struct RowGroups {
 // tolerance, a loaded point of a face manifold that its law wants open (u~_n > tolerance x V: a
 // positive gap the bodies do not close) hands its impulse to the manifold's closed points when
 // they can carry it with the same resultant force and moment (so no velocity changes; docs/design.md).
+// With `colours` (the rows sorted by colour, row_colouring.hpp), each sweep solves the colours
+// in order and a colour's rows at once on the pool's threads: the same bits for every thread count.
+struct SweepColours {
+  const std::vector<int>* offsets = nullptr;  // colour c: rows offsets[c] .. offsets[c + 1] - 1
+  ThreadPool* pool = nullptr;                 // none: the caller's thread only
+};
 NlgsResult solve_nlgs(std::vector<ContactRow>& rows, std::vector<Vec6>& velocities,
                       const std::vector<InverseMass>& inverse_masses, const NlgsSettings& settings,
-                      const RowGroups* groups = nullptr, StickPolish* polish = nullptr);
+                      const RowGroups* groups = nullptr, StickPolish* polish = nullptr,
+                      const SweepColours* colours = nullptr);
 
 // Siconos' error (MODEL.md §6) of the current impulses and velocities (shifted variables on bond
 // points); `scale` receives the normalisation max(|q|, |r|, |u|), floored at the round-off of the
