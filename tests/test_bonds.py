@@ -221,8 +221,11 @@ def test_least_norm_breaking_step_does_not_depend_on_the_row_order(rule):
     cn = 2e4
     steps = []
     for seed in (0, 1, 2):
+        # Siconos' criterion: the tolerance 1e-9 and the measured steps are on its scale (at the
+        # velocity default a step of this pull stops at 1.2e-9 > 1e-9 x V within the sweep cap)
         world, lower, upper, interface = scenes.bonded_blocks(SIZE, cohesion_n=cn, cells=1, tolerance=1e-9,
-                                                              max_iterations=100_000, bond_impulses=rule)
+                                                              max_iterations=100_000, bond_impulses=rule,
+                                                              criterion="siconos")
         world.row_order_seed = seed
         lock_rotations(world, upper)
         increment = 0.005 * cn * AREA
