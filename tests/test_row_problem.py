@@ -17,8 +17,8 @@ def body_forces(p, r, bodies):
     return out
 
 
-def bonded_grain_on_plate(tolerance):
-    world = grainbreak.World(1e-3, friction=0.5, tolerance=tolerance, max_iterations=100_000)
+def bonded_grain_on_plate(tolerance, bond_impulses="solver"):
+    world = grainbreak.World(1e-3, friction=0.5, tolerance=tolerance, max_iterations=100_000, bond_impulses=bond_impulses)
     world.add_box((0, 0, -0.05), (0.5, 0.5, 0.05), fixed=True)
     tets = [world.add_polyhedron(t, 2600.0) for t in scenes.cube_tetrahedra((-0.02, -0.02, 0.0), 0.04)]
     for i in tets:
@@ -98,8 +98,8 @@ def test_hybrid_world_step_gives_the_analytic_stack_forces():
     assert np.abs(w.positions - x0).max() < 1e-10
 
 
-def hybrid_bonded_grain_at_rest():
-    world = bonded_grain_on_plate(1e-10)
+def hybrid_bonded_grain_at_rest(bond_impulses="solver"):
+    world = bonded_grain_on_plate(1e-10, bond_impulses)
     world.set_solver(1e-10, 100_000, method="hybrid")
     x0 = world.positions.copy()
     world.step(200)
@@ -111,14 +111,16 @@ def test_hybrid_world_keeps_a_bonded_grain_at_rest():
     assert np.abs(world.positions - x0).max() < 1e-9
 
 
-@pytest.mark.xfail(strict=True, reason=(
+@pytest.mark.parametrize("bond_impulses", [pytest.param("solver", marks=pytest.mark.xfail(strict=True, reason=(
     "measured since the convex hull's canonical vertex order (docs/design.md, Determinism): the hybrid solver's "
     "converged step 1 (error 5e-11, 408 iterations) leaves bond point 0 of the hyperstatic cube sliding (status 2) with "
     "a tangential impulse 0.96 c A dt and a normal one 0.48 c A dt, a self-equilibrated internal state (as in "
     "test_stability's determinate face), and the status rule breaks it: 17 of 18 points intact; NLGS keeps all 18; "
-    "with CGAL's former (heap-dependent) order all 18 held"))
-def test_hybrid_world_keeps_a_bonded_grain_intact_at_rest():
-    world, _ = hybrid_bonded_grain_at_rest()
+    "with CGAL's former (heap-dependent) order all 18 held"))), "least_norm"])
+def test_hybrid_world_keeps_a_bonded_grain_intact_at_rest(bond_impulses):
+    # least_norm: the rule reads the unique least-norm impulses at the points that do not move, not
+    # the hybrid's self-equilibrated internal state (docs/design.md, Bonds)
+    world, _ = hybrid_bonded_grain_at_rest(bond_impulses)
     assert world.bonds()["intact"].all()
 
 
