@@ -21,18 +21,27 @@ import grainbreak
 from grainbreak import grains, meshing
 
 
+def lattice_world(n_grains, pitch=0.036):
+    """The scene: n_grains paper grains (4 cm, ~10 subgrains, 100 kPa) on a cubic lattice of the
+    given pitch (m), with the oedometer compression's solver settings (Siconos' criterion, no
+    polish: OedometerParameters' defaults, not the World's, which cap bonded steps)."""
+    meshes = [meshing.mesh_polyhedron(v, 10) for v in grains.oedometer_grains(n_grains, 0.04, seed=0)]
+    world = grainbreak.World(1e-4, gravity=(0, 0, 0), friction=0.5, tolerance=1e-3, max_iterations=50,
+                             criterion="siconos", polish=False)
+    side = int(np.ceil(n_grains ** (1 / 3)))
+    for i, m in enumerate(meshes):
+        offset = np.array([i % side, (i // side) % side, i // (side * side)]) * pitch
+        world.add_grain(meshing.TetMesh(m.points + offset, m.tets), 2600.0, 1e5)
+    return world
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--grains", type=int, default=855)
     ap.add_argument("--pitch", type=float, default=0.036, help="lattice pitch, m (grains are 4 cm at most)")
     ap.add_argument("--steps", type=int, default=20)
     args = ap.parse_args(argv)
-    meshes = [meshing.mesh_polyhedron(v, 10) for v in grains.oedometer_grains(args.grains, 0.04, seed=0)]
-    world = grainbreak.World(1e-4, gravity=(0, 0, 0), friction=0.5, tolerance=1e-3, max_iterations=50)
-    side = int(np.ceil(args.grains ** (1 / 3)))
-    for i, m in enumerate(meshes):
-        offset = np.array([i % side, (i // side) % side, i // (side * side)]) * args.pitch
-        world.add_grain(meshing.TetMesh(m.points + offset, m.tets), 2600.0, 1e5)
+    world = lattice_world(args.grains, args.pitch)
     detect, assemble, solve, wall = [], [], [], []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", grainbreak.ConvergenceWarning)

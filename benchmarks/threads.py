@@ -24,28 +24,17 @@ import time
 import warnings
 from pathlib import Path
 
-import numpy as np
 
 import grainbreak
-from grainbreak import grains, meshing, scenes
+from grainbreak import scenes
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from lattice_step import lattice_world  # noqa: E402
 from machine import machine_name  # noqa: E402
 
 AQUEDUCT = Path(__file__).resolve().parents[1] / "tests" / "data" / "scenes" / "aqueduc_pr.npz"
 COLUMNS = ["scene", "threads", "sweep", "steps", "wall_ms", "cpu_ms", "caller_cpu_ms", "detection_ms", "assembly_ms", "solver_ms",
            "other_ms", "sweeps", "rows", "bond_points"]
-
-
-def lattice_world(n_grains, pitch=0.036):
-    """lattice_step.py's scene: n_grains paper grains (4 cm, ~10 subgrains, 100 kPa) on a cubic lattice."""
-    meshes = [meshing.mesh_polyhedron(v, 10) for v in grains.oedometer_grains(n_grains, 0.04, seed=0)]
-    world = grainbreak.World(1e-4, gravity=(0, 0, 0), friction=0.5, tolerance=1e-3, max_iterations=50)
-    side = int(np.ceil(n_grains ** (1 / 3)))
-    for i, m in enumerate(meshes):
-        offset = np.array([i % side, (i // side) % side, i // (side * side)]) * pitch
-        world.add_grain(meshing.TetMesh(m.points + offset, m.tets), 2600.0, 1e5)
-    return world
 
 
 def measure(world, counts, rounds, steps_per_round, sweep="serial"):
