@@ -492,18 +492,20 @@ void World::assemble_contacts(const std::vector<Pose>& poses, const std::vector<
     for (size_t j = 0; j < nm; ++j) fragment_pair_manifolds_[fragment_pair_of_[order[j]]].push_back(int(j));
     fragment_pairs_ = size_t(lists);
   }
-  // Slot s (manifold order[j]'s points from slot_start_[j]) is rows_[nb + s] until the kept rows
-  // move down. slot_record_: 0 a row (to build, or built), -1 none (the last step's had none, or
-  // it would carry no impulse), -2 a duplicate (not built).
+  // Point p of manifold order[j] is slot s = slot_start_[j] + p (on the slot path, its row is
+  // rows_[nb + s] until the kept rows move down). slot_record_: 0 a row (to build, or built), -1
+  // none (the last step's had none, or it would carry no impulse), -2 a duplicate (not built).
   slot_start_.resize(nm + 1);
   slot_start_[0] = 0;
   for (size_t j = 0; j < nm; ++j) slot_start_[j + 1] = slot_start_[j] + manifolds_[order[j]].count;
   const size_t nb = bond_rows_.size();
-  rows_.resize(nb + size_t(slot_start_[nm]));
   slot_record_.resize(size_t(slot_start_[nm]));
-  for (size_t j = 0; j < nm; ++j)
-    for (int p = 0; p < manifolds_[order[j]].count; ++p)
-      slot_record_[slot_start_[j] + p] = still_pairs_.row(order[j], p) == -1 ? -1 : 0;
+  const auto mark_rows = [&]() {
+    for (size_t j = 0; j < nm; ++j)
+      for (int p = 0; p < manifolds_[order[j]].count; ++p)
+        slot_record_[slot_start_[j] + p] = still_pairs_.row(order[j], p) == -1 ? -1 : 0;
+  };
+  mark_rows();
   // The duplicate test: a point of a fragment pair that a kept point of the same pair, before it
   // in order, already holds is a duplicate (any thread: one fragment pair at a time).
   const auto mark_duplicates = [&]() {
@@ -535,8 +537,29 @@ void World::assemble_contacts(const std::vector<Pose>& poses, const std::vector<
       }
     });
   };
-  // Builds the rows of the slots marked `which` (any thread): a still pair's row is the last
-  // step's, its step state reset (still_pairs.hpp); any other row is built (a row is 560 bytes).
+  // Builds point p of manifold order[j] into `row` (C its contact frame, mu its friction): a still
+  // pair's row is the last step's, its step state reset (still_pairs.hpp); any other row is built
+  // (a row is 560 bytes). Returns false where the row would carry no impulse (fill_row).
+  const auto build_row = [&](size_t j, int p, const Mat3& C, double mu, ContactRow& row) {
+    const int k = order[j];
+    const Manifold& m = manifolds_[k];
+    const int previous = still_pairs_.row(k, p);
+    if (previous >= 0 && still_pairs_.previous_row(previous).mu == mu) {
+      row = still_pairs_.previous_row(previous);
+      row.r.setZero();
+      row.status = ContactStatus::open;
+      row.slip_rate = 0;
+      row.q = local_velocity(row, velocities_);
+      return true;
+    }
+    new (&row) ContactRow();
+    const auto [a, b] = manifold_pairs_[k];
+    if (!fill_row(row, a, b, C, m.points[p].point, m.points[p].gap, poses, inv)) return false;
+    row.mu = mu;
+    row.local = make_local_problem(row.local.W, row.mu);
+    return true;
+  };
+  // The slot path: builds the rows of the slots marked `which` in their slots (any thread).
   // Returns whether a row would carry no impulse (its slot becomes -1, the others 0).
   const auto build = [&](int which) {
     std::atomic<bool> refused{false};
@@ -553,135 +576,142 @@ void World::assemble_contacts(const std::vector<Pose>& poses, const std::vector<
         for (int p = 0; p < m.count; ++p) {
           const int s = slot_start_[j] + p;
           if (slot_record_[s] != which) continue;
-          ContactRow& row = rows_[nb + s];
-          const int previous = still_pairs_.row(k, p);
-          slot_record_[s] = 0;
-          if (previous >= 0 && still_pairs_.previous_row(previous).mu == mu) {
-            row = still_pairs_.previous_row(previous);
-            row.r.setZero();
-            row.status = ContactStatus::open;
-            row.slip_rate = 0;
-            row.q = local_velocity(row, velocities_);
-            continue;
-          }
-          new (&row) ContactRow();
-          if (!fill_row(row, a, b, C, m.points[p].point, m.points[p].gap, poses, inv)) {
-            slot_record_[s] = -1;
-            refused = true;
-            continue;
-          }
-          row.mu = mu;
-          row.local = make_local_problem(row.local.W, row.mu);
+          slot_record_[s] = build_row(j, p, C, mu, rows_[nb + s]) ? 0 : -1;
+          if (slot_record_[s] == -1) refused = true;
         }
       }
     });
     return refused.load();
   };
-  // Duplicates are found before their rows are built, taking every row to carry an impulse. Where
-  // one does not (rare: fill_row refuses it), the duplicates it may have hidden are built too and
-  // the test is made again on what is known then: the same rows as a test after building all.
-  if (bonds_.empty()) {
-    build(0);
-  } else {
-    mark_duplicates();
-    if (build(0)) {
-      build(-2);
-      mark_duplicates();
-    }
-  }
-  // Records numbered in order: slot_record_ becomes each kept slot's record.
+  // Records numbered in order: slot_record_ becomes each kept slot's record; the step's records,
+  // warm-start entries and rows (bond points first) sized; each manifold's run of the warm-start
+  // table and, for a face manifold (3 or 4 points), its group for NLGS (solve_nlgs: open loaded
+  // points).
   manifold_records_.resize(nm + 1);
-  manifold_records_[0] = 0;
   int records = 0;
-  for (size_t j = 0; j < nm; ++j) {
-    for (int s = slot_start_[j]; s < slot_start_[j + 1]; ++s)
-      if (slot_record_[s] == 0) slot_record_[s] = records++;
-    manifold_records_[j + 1] = records;
-  }
-  // The step's records, warm-start entries and rows (bond points first); each manifold's run of
-  // the warm-start table and, for a face manifold (3 or 4 points), its group for NLGS
-  // (solve_nlgs: open loaded points).
-  // The kept rows move down to their records' places (serial, in order: a row moves at most to a
-  // place already passed; nothing moves when every slot is kept).
-  if (records < slot_start_[nm])
-    for (int s = 0; s < slot_start_[nm]; ++s)
-      if (slot_record_[s] >= 0 && slot_record_[s] != s) rows_[nb + slot_record_[s]] = rows_[nb + s];
-  rows_.resize(nb + records);
-  records_.resize(records);
-  warm_next_.resize(records);
-  warm_runs_.clear();
-  groups_.group_of.clear();
-  groups_.offsets.assign(1, 0);
-  groups_.rows.clear();
-  for (size_t j = 0; j < nm; ++j) {
-    const int begin = manifold_records_[j], end = manifold_records_[j + 1];
-    const auto [a, b] = manifold_pairs_[order[j]];
-    if (end > begin) warm_runs_.push_back(WarmRun{pair_key(a, b), uint32_t(begin), uint32_t(end)});
-    if (end - begin >= 3) {
-      for (int r = begin; r < end; ++r) groups_.rows.push_back(int(nb) + r);
-      groups_.offsets.push_back(int(groups_.rows.size()));
+  const auto number = [&]() {
+    manifold_records_[0] = 0;
+    records = 0;
+    for (size_t j = 0; j < nm; ++j) {
+      for (int s = slot_start_[j]; s < slot_start_[j + 1]; ++s)
+        if (slot_record_[s] == 0) slot_record_[s] = records++;
+      manifold_records_[j + 1] = records;
     }
-  }
-  // 3. The kept rows in place, with their warm start (any thread: a pair's warm-start entries are
-  // its own, one manifold per pair).
+    rows_.resize(nb + records);  // a shrink: rows below nb + records stay where they are
+    records_.resize(records);
+    warm_next_.resize(records);
+    warm_runs_.clear();
+    groups_.group_of.clear();
+    groups_.offsets.assign(1, 0);
+    groups_.rows.clear();
+    for (size_t j = 0; j < nm; ++j) {
+      const int begin = manifold_records_[j], end = manifold_records_[j + 1];
+      const auto [a, b] = manifold_pairs_[order[j]];
+      if (end > begin) warm_runs_.push_back(WarmRun{pair_key(a, b), uint32_t(begin), uint32_t(end)});
+      if (end - begin >= 3) {
+        for (int r = begin; r < end; ++r) groups_.rows.push_back(int(nb) + r);
+        groups_.offsets.push_back(int(groups_.rows.size()));
+      }
+    }
+  };
+  // The kept rows at their records, with their warm start (any thread: a pair's warm-start
+  // entries are its own, one manifold per pair). `build_rows`: each row is built there in the same
+  // pass (one pass over the rows); returns whether one was refused (the numbering is then wrong).
   manifold_warm_.resize(nm);
-  parallel_for(nm, 32, [&](size_t begin, size_t end) {
-    for (size_t j = begin; j < end; ++j) {
-      const int k = order[j];
-      const Manifold& m = manifolds_[k];
-      const auto [a, b] = manifold_pairs_[k];
-      Vec3 t1, t2;
-      tangent_basis(m.normal, t1, t2);
-      Mat3 C;
-      C << m.normal, t1, t2;
-      const uint64_t key = pair_key(a, b);
-      // The last step's entries of this pair, and which of them a point of this step takes.
-      const auto first = std::lower_bound(warm_.begin(), warm_.end(), key,
-                                          [](const WarmEntry& e, uint64_t x) { return e.pair < x; });
-      auto last = first;
-      while (last != warm_.end() && last->pair == key) ++last;
-      int warm_started = 0;
-      for (int p = 0; p < m.count; ++p) {
-        const int s = slot_start_[j] + p;
-        const int record = slot_record_[s];
-        if (record == -1) still_pairs_.set_row(k, p, -1);
-        if (record < 0) continue;
-        const ManifoldPoint& mp = m.points[p];
-        ContactRow& row = rows_[nb + record];
-        still_pairs_.set_row(k, p, int(nb) + record);
-        // Warm start by feature identity from the last step's world impulse.
-        const auto it = std::lower_bound(first, last, mp.feature_id,
-                                         [](const WarmEntry& e, uint64_t f) { return e.feature < f; });
-        const bool found = it != last && it->feature == mp.feature_id && !warm_used_[it - warm_.begin()];
-        if (found) {
-          row.r = C.transpose() * (warm_start_scale_ * it->impulse);
-          warm_used_[it - warm_.begin()] = 1;
+  const auto place = [&](bool build_rows) {
+    std::atomic<bool> refused{false};
+    parallel_for(nm, 32, [&](size_t begin, size_t end) {
+      for (size_t j = begin; j < end; ++j) {
+        const int k = order[j];
+        const Manifold& m = manifolds_[k];
+        const auto [a, b] = manifold_pairs_[k];
+        Vec3 t1, t2;
+        tangent_basis(m.normal, t1, t2);
+        Mat3 C;
+        C << m.normal, t1, t2;
+        const double mu = build_rows ? pair_friction(a, b) : 0.0;
+        const uint64_t key = pair_key(a, b);
+        // The last step's entries of this pair, and which of them a point of this step takes.
+        const auto first = std::lower_bound(warm_.begin(), warm_.end(), key,
+                                            [](const WarmEntry& e, uint64_t x) { return e.pair < x; });
+        auto last = first;
+        while (last != warm_.end() && last->pair == key) ++last;
+        int warm_started = 0;
+        for (int p = 0; p < m.count; ++p) {
+          const int s = slot_start_[j] + p;
+          const int record = slot_record_[s];
+          if (record == -1) still_pairs_.set_row(k, p, -1);
+          if (record < 0) continue;
+          const ManifoldPoint& mp = m.points[p];
+          ContactRow& row = rows_[nb + record];
+          if (build_rows && !build_row(j, p, C, mu, row)) {
+            refused = true;
+            continue;
+          }
+          still_pairs_.set_row(k, p, int(nb) + record);
+          // Warm start by feature identity from the last step's world impulse.
+          const auto it = std::lower_bound(first, last, mp.feature_id,
+                                           [](const WarmEntry& e, uint64_t f) { return e.feature < f; });
+          const bool found = it != last && it->feature == mp.feature_id && !warm_used_[it - warm_.begin()];
+          if (found) {
+            row.r = C.transpose() * (warm_start_scale_ * it->impulse);
+            warm_used_[it - warm_.begin()] = 1;
+            ++warm_started;
+          }
+          records_[record] = ContactRecord{a, b, mp.point, m.normal, t1, t2, mp.gap, Vec3::Zero(), ContactStatus::open};
+          warm_next_[record] = WarmEntry{key, mp.feature_id, Vec3::Zero(), mp.point, found};
+        }
+        // A point whose features changed (the clipped polygon's reduction to 4 points or its
+        // feature codes can change while the bodies barely move) takes the impulse of the nearest
+        // point of the pair that no point took by identity: a pair that persists keeps its load
+        // instead of restarting a loaded point from zero (issue 11: the aqueduct's creep).
+        for (int record = manifold_records_[j]; record < manifold_records_[j + 1]; ++record) {
+          const WarmEntry& entry = warm_next_[record];
+          if (entry.matched) continue;
+          auto nearest = last;
+          double best = INFINITY;
+          for (auto e = first; e != last; ++e) {
+            const double d = (e->point - entry.point).squaredNorm();
+            if (!warm_used_[e - warm_.begin()] && d < best) best = d, nearest = e;
+          }
+          if (nearest == last) continue;
+          rows_[nb + record].r = rows_[nb + record].basis * (warm_start_scale_ * nearest->impulse);
+          warm_used_[nearest - warm_.begin()] = 1;
           ++warm_started;
         }
-        records_[record] = ContactRecord{a, b, mp.point, m.normal, t1, t2, mp.gap, Vec3::Zero(), ContactStatus::open};
-        warm_next_[record] = WarmEntry{key, mp.feature_id, Vec3::Zero(), mp.point, found};
+        manifold_warm_[j] = warm_started;
       }
-      // A point whose features changed (the clipped polygon's reduction to 4 points or its
-      // feature codes can change while the bodies barely move) takes the impulse of the nearest
-      // point of the pair that no point took by identity: a pair that persists keeps its load
-      // instead of restarting a loaded point from zero (issue 11: the aqueduct's creep).
-      for (int record = manifold_records_[j]; record < manifold_records_[j + 1]; ++record) {
-        const WarmEntry& entry = warm_next_[record];
-        if (entry.matched) continue;
-        auto nearest = last;
-        double best = INFINITY;
-        for (auto e = first; e != last; ++e) {
-          const double d = (e->point - entry.point).squaredNorm();
-          if (!warm_used_[e - warm_.begin()] && d < best) best = d, nearest = e;
-        }
-        if (nearest == last) continue;
-        rows_[nb + record].r = rows_[nb + record].basis * (warm_start_scale_ * nearest->impulse);
-        warm_used_[nearest - warm_.begin()] = 1;
-        ++warm_started;
+    });
+    return refused.load();
+  };
+  // Duplicates are found before the rows are built, taking every row to carry an impulse; the
+  // rows are then built at their records with their warm start. Where one carries none (rare:
+  // fill_row refuses it), the slot path starts again: all rows built in their slots, the
+  // duplicates the refused row may have hidden built too and the test made again on what is known
+  // then (the same rows as a test after building all), the kept rows moved down to their records
+  // (serial, in order: a row moves at most to a place already passed), then their warm start.
+  if (!bonds_.empty()) mark_duplicates();
+  number();
+  if (place(true)) {
+    warm_used_.assign(warm_.size(), 0);  // the bonds' rows take no entry of it
+    for (size_t j = 0; j < nm; ++j)
+      for (int p = 0; p < manifolds_[order[j]].count; ++p) still_pairs_.set_row(order[j], p, -2);
+    rows_.resize(nb + size_t(slot_start_[nm]));
+    mark_rows();
+    if (bonds_.empty()) {
+      build(0);
+    } else {
+      mark_duplicates();
+      if (build(0)) {
+        build(-2);
+        mark_duplicates();
       }
-      manifold_warm_[j] = warm_started;
     }
-  });
+    number();
+    for (int s = 0; s < slot_start_[nm]; ++s)
+      if (slot_record_[s] >= 0 && slot_record_[s] != s) rows_[nb + slot_record_[s]] = rows_[nb + s];
+    place(false);
+  }
   for (size_t j = 0; j < nm; ++j) stats_.warm_started += manifold_warm_[j];
 }
 
