@@ -559,29 +559,38 @@ void World::assemble_contacts(const std::vector<Pose>& poses, const std::vector<
     row.local = make_local_problem(row.local.W, row.mu);
     return true;
   };
-  // The slot path: builds the rows of the slots marked `which` in their slots (any thread).
-  // Returns whether a row would carry no impulse (its slot becomes -1, the others 0).
-  const auto build = [&](int which) {
+  // Runs fn(j, m, a, b, C) for each manifold m = manifolds_[order[j]] of bodies a, b (any thread),
+  // C its contact frame (normal, t1, t2 as columns); returns whether fn refused a row (returned
+  // false) for any.
+  const auto each_manifold = [&](const auto& fn) {
     std::atomic<bool> refused{false};
     parallel_for(nm, 32, [&](size_t begin, size_t end) {
       for (size_t j = begin; j < end; ++j) {
-        const int k = order[j];
-        const Manifold& m = manifolds_[k];
-        const auto [a, b] = manifold_pairs_[k];
-        const double mu = pair_friction(a, b);
-        Mat3 C;
+        const Manifold& m = manifolds_[order[j]];
+        const auto [a, b] = manifold_pairs_[order[j]];
         Vec3 t1, t2;
         tangent_basis(m.normal, t1, t2);
+        Mat3 C;
         C << m.normal, t1, t2;
-        for (int p = 0; p < m.count; ++p) {
-          const int s = slot_start_[j] + p;
-          if (slot_record_[s] != which) continue;
-          slot_record_[s] = build_row(j, p, C, mu, rows_[nb + s]) ? 0 : -1;
-          if (slot_record_[s] == -1) refused = true;
-        }
+        if (!fn(j, m, a, b, C)) refused = true;
       }
     });
     return refused.load();
+  };
+  // The slot path: builds the rows of the slots marked `which` in their slots (any thread).
+  // Returns whether a row would carry no impulse (its slot becomes -1, the others 0).
+  const auto build = [&](int which) {
+    return each_manifold([&](size_t j, const Manifold& m, int a, int b, const Mat3& C) {
+      const double mu = pair_friction(a, b);
+      bool built = true;
+      for (int p = 0; p < m.count; ++p) {
+        const int s = slot_start_[j] + p;
+        if (slot_record_[s] != which) continue;
+        slot_record_[s] = build_row(j, p, C, mu, rows_[nb + s]) ? 0 : -1;
+        built = built && slot_record_[s] == 0;
+      }
+      return built;
+    });
   };
   // Records numbered in order: slot_record_ becomes each kept slot's record; the step's records,
   // warm-start entries and rows (bond points first) sized; each manifold's run of the warm-start
@@ -619,70 +628,62 @@ void World::assemble_contacts(const std::vector<Pose>& poses, const std::vector<
   // pass (one pass over the rows); returns whether one was refused (the numbering is then wrong).
   manifold_warm_.resize(nm);
   const auto place = [&](bool build_rows) {
-    std::atomic<bool> refused{false};
-    parallel_for(nm, 32, [&](size_t begin, size_t end) {
-      for (size_t j = begin; j < end; ++j) {
-        const int k = order[j];
-        const Manifold& m = manifolds_[k];
-        const auto [a, b] = manifold_pairs_[k];
-        Vec3 t1, t2;
-        tangent_basis(m.normal, t1, t2);
-        Mat3 C;
-        C << m.normal, t1, t2;
-        const double mu = build_rows ? pair_friction(a, b) : 0.0;
-        const uint64_t key = pair_key(a, b);
-        // The last step's entries of this pair, and which of them a point of this step takes.
-        const auto first = std::lower_bound(warm_.begin(), warm_.end(), key,
-                                            [](const WarmEntry& e, uint64_t x) { return e.pair < x; });
-        auto last = first;
-        while (last != warm_.end() && last->pair == key) ++last;
-        int warm_started = 0;
-        for (int p = 0; p < m.count; ++p) {
-          const int s = slot_start_[j] + p;
-          const int record = slot_record_[s];
-          if (record == -1) still_pairs_.set_row(k, p, -1);
-          if (record < 0) continue;
-          const ManifoldPoint& mp = m.points[p];
-          ContactRow& row = rows_[nb + record];
-          if (build_rows && !build_row(j, p, C, mu, row)) {
-            refused = true;
-            continue;
-          }
-          still_pairs_.set_row(k, p, int(nb) + record);
-          // Warm start by feature identity from the last step's world impulse.
-          const auto it = std::lower_bound(first, last, mp.feature_id,
-                                           [](const WarmEntry& e, uint64_t f) { return e.feature < f; });
-          const bool found = it != last && it->feature == mp.feature_id && !warm_used_[it - warm_.begin()];
-          if (found) {
-            row.r = C.transpose() * (warm_start_scale_ * it->impulse);
-            warm_used_[it - warm_.begin()] = 1;
-            ++warm_started;
-          }
-          records_[record] = ContactRecord{a, b, mp.point, m.normal, t1, t2, mp.gap, Vec3::Zero(), ContactStatus::open};
-          warm_next_[record] = WarmEntry{key, mp.feature_id, Vec3::Zero(), mp.point, found};
+    return each_manifold([&](size_t j, const Manifold& m, int a, int b, const Mat3& C) {
+      const int k = order[j];
+      const double mu = build_rows ? pair_friction(a, b) : 0.0;
+      const uint64_t key = pair_key(a, b);
+      // The last step's entries of this pair, and which of them a point of this step takes.
+      const auto first = std::lower_bound(warm_.begin(), warm_.end(), key,
+                                          [](const WarmEntry& e, uint64_t x) { return e.pair < x; });
+      auto last = first;
+      while (last != warm_.end() && last->pair == key) ++last;
+      int warm_started = 0;
+      bool built = true;
+      for (int p = 0; p < m.count; ++p) {
+        const int s = slot_start_[j] + p;
+        const int record = slot_record_[s];
+        if (record == -1) still_pairs_.set_row(k, p, -1);
+        if (record < 0) continue;
+        const ManifoldPoint& mp = m.points[p];
+        ContactRow& row = rows_[nb + record];
+        if (build_rows && !build_row(j, p, C, mu, row)) {
+          built = false;
+          continue;
         }
-        // A point whose features changed (the clipped polygon's reduction to 4 points or its
-        // feature codes can change while the bodies barely move) takes the impulse of the nearest
-        // point of the pair that no point took by identity: a pair that persists keeps its load
-        // instead of restarting a loaded point from zero (issue 11: the aqueduct's creep).
-        for (int record = manifold_records_[j]; record < manifold_records_[j + 1]; ++record) {
-          const WarmEntry& entry = warm_next_[record];
-          if (entry.matched) continue;
-          auto nearest = last;
-          double best = INFINITY;
-          for (auto e = first; e != last; ++e) {
-            const double d = (e->point - entry.point).squaredNorm();
-            if (!warm_used_[e - warm_.begin()] && d < best) best = d, nearest = e;
-          }
-          if (nearest == last) continue;
-          rows_[nb + record].r = rows_[nb + record].basis * (warm_start_scale_ * nearest->impulse);
-          warm_used_[nearest - warm_.begin()] = 1;
+        still_pairs_.set_row(k, p, int(nb) + record);
+        // Warm start by feature identity from the last step's world impulse.
+        const auto it = std::lower_bound(first, last, mp.feature_id,
+                                         [](const WarmEntry& e, uint64_t f) { return e.feature < f; });
+        const bool found = it != last && it->feature == mp.feature_id && !warm_used_[it - warm_.begin()];
+        if (found) {
+          row.r = C.transpose() * (warm_start_scale_ * it->impulse);
+          warm_used_[it - warm_.begin()] = 1;
           ++warm_started;
         }
-        manifold_warm_[j] = warm_started;
+        records_[record] = ContactRecord{a, b, mp.point, m.normal, C.col(1), C.col(2), mp.gap, Vec3::Zero(), ContactStatus::open};
+        warm_next_[record] = WarmEntry{key, mp.feature_id, Vec3::Zero(), mp.point, found};
       }
+      // A point whose features changed (the clipped polygon's reduction to 4 points or its
+      // feature codes can change while the bodies barely move) takes the impulse of the nearest
+      // point of the pair that no point took by identity: a pair that persists keeps its load
+      // instead of restarting a loaded point from zero (issue 11: the aqueduct's creep).
+      for (int record = manifold_records_[j]; record < manifold_records_[j + 1]; ++record) {
+        const WarmEntry& entry = warm_next_[record];
+        if (entry.matched) continue;
+        auto nearest = last;
+        double best = INFINITY;
+        for (auto e = first; e != last; ++e) {
+          const double d = (e->point - entry.point).squaredNorm();
+          if (!warm_used_[e - warm_.begin()] && d < best) best = d, nearest = e;
+        }
+        if (nearest == last) continue;
+        rows_[nb + record].r = rows_[nb + record].basis * (warm_start_scale_ * nearest->impulse);
+        warm_used_[nearest - warm_.begin()] = 1;
+        ++warm_started;
+      }
+      manifold_warm_[j] = warm_started;
+      return built;
     });
-    return refused.load();
   };
   // Duplicates are found before the rows are built, taking every row to carry an impulse; the
   // rows are then built at their records with their warm start. Where one carries none (rare:
