@@ -18,7 +18,8 @@ References built on this machine (benchmarks/results/intel-xeon-processor-2cpu/)
 state_hashes_main_8ff993c.json (the World's former defaults, Siconos' criterion without the polish;
 main 7207ab6 still matches it) and state_hashes_defaults_velocity_polish.json (the defaults since
 the velocity criterion with the stick polish: the aqueduct, the grain pile and the velocity drop
-differ from the former, the crushes, which name their settings, and the hybrid drop do not).
+differ from the former, the crushes, which name their settings, do not; the hybrid drop differs
+since the hybrid stops on the World's criterion, the velocity one at the defaults).
 """
 from __future__ import annotations
 
