@@ -78,6 +78,25 @@ def test_solver_settings_reach_the_compression_world():
     assert stats["siconos"]["error"] != pytest.approx(stats["given"]["error"], rel=1e-3)
 
 
+def test_threads_reach_both_worlds_and_give_the_same_bits():
+    # threads changes only the speed (World.threads: bit-identical for every count): the same
+    # loaded column stepped on 1 and 2 threads ends in the same state.
+    a = 0.02
+    meshes = [cube_mesh((-a / 2, -a / 2, k * a), a) for k in range(3)]
+    hashes = []
+    for threads in (1, 2):
+        params = oedometer.OedometerParameters(box=(0.03, 0.03), max_size=0.02, cell_factor=1.01, n_grains=3,
+                                               cohesion=1e6, threads=threads)
+        assert oedometer._deposition_world(params, meshes)[0].threads == threads
+        world, info = oedometer._compression_world(params, meshes)
+        assert world.threads == threads
+        world.apply_force(info["plate"], (0.0, 0.0, -50.0))
+        with oedometer._Quiet():
+            world.step(20)
+        hashes.append(oedometer.state_hash(world))
+    assert hashes[0] == hashes[1]
+
+
 def test_stress_top_equals_bottom_on_a_column_under_a_load():
     # A load on a plate free in z over a rigid column of cubes, gravity off: quasi-static at once, so the
     # reactions on the top plate and on the floor both equal the load (frictionless walls).
@@ -338,6 +357,8 @@ def test_cli_end_to_end_and_resume_after_sigkill_is_bit_identical(tmp_path):
     (dict(subgrain_mass="light"), "subgrain_mass"),
     (dict(reference_speed=0.0), "reference_speed"),
     (dict(reference_speed=float("nan")), "reference_speed"),
+    (dict(threads=-1), "threads"),
+    (dict(threads=1.5), "threads"),
 ])
 def test_bad_parameters_name_the_culprit(overrides, culprit):
     with pytest.raises(ValueError, match=culprit):

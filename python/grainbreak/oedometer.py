@@ -121,7 +121,9 @@ class OedometerParameters:
     rigid-fragment step (World(..., rigid_fragments=True): an intact grain is one rigid body, its bonds
     from a per-grain problem; docs/design.md, Rigid fragments; False, the default: the coupled step);
     ``subgrain_mass`` "exact" (default) | "equal" (every subgrain of a grain given its grain's mean subgrain
-    mass, inertia scaled with it: a conditioning experiment, docs/design.md, Oedometer).
+    mass, inertia scaled with it: a conditioning experiment, docs/design.md, Oedometer); ``threads`` 1: threads
+    of each step's contact detection and assembly in both Worlds (World.threads; 0: every core; every count gives
+    the same bits, so it changes only the speed; 1 by default, as a study already runs one process per core).
     Output: a row every ``output_every`` steps; GSD snapshot every ``gsd_every`` rows; VTK frame
     every ``vtk_every`` rows (default 50; 0: none; written by the command line beside the file); checkpoint every ``checkpoint_every`` steps; running median
     over ``median_window`` rows; ``fractal_dimension`` D of Einav's fractal final state (the extra
@@ -172,6 +174,7 @@ class OedometerParameters:
     young_modulus: float | None = None
     rigid_fragments: bool = False
     subgrain_mass: str = "exact"
+    threads: int = 1
     output_every: int = 10
     gsd_every: int = 10
     vtk_every: int = 50
@@ -241,6 +244,10 @@ class OedometerParameters:
         for name in ("rigid_fragments", "polish", "deposition_polish"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise ValueError(f"oedometer parameter {name} must be True or False, got {getattr(self, name)!r}")
+        if not (isinstance(self.threads, numbers.Integral) and not isinstance(self.threads, bool)
+                and 0 <= self.threads <= 256):
+            raise ValueError(f"oedometer parameter threads must be an integer in [0, 256] (0: every core), "
+                             f"got {self.threads!r}")
         if self.subgrain_mass not in SUBGRAIN_MASSES:
             raise ValueError(f"oedometer parameter subgrain_mass must be 'exact' or 'equal', got {self.subgrain_mass!r}")
         if self.solver_method not in ("nlgs", "hybrid"):
@@ -376,7 +383,8 @@ def _deposition_world(params, meshes):
     alert = max(0.025 * params.max_size, 2.0 * math.sqrt(2 * g * column_top) * params.deposition_dt)
     world = World(params.deposition_dt, gravity=(0, 0, -g), friction=params.friction, alert=alert,
                   tolerance=params.deposition_tolerance, max_iterations=params.deposition_max_iterations,
-                  criterion=params.deposition_criterion, polish=bool(params.deposition_polish))
+                  criterion=params.deposition_criterion, polish=bool(params.deposition_polish),
+                  threads=int(params.threads))
     _materials(world, params)
     walls = _box(world, params, column_top + params.max_size)
     bodies = [world.add_polyhedron(m.points, params.density, material="grain") for m in meshes]
@@ -409,7 +417,7 @@ def _compression_world(params, meshes):
     world = World(params.dt, gravity=(0.0, 0.0, 0.0), friction=params.friction, tolerance=params.tolerance,
                   max_iterations=params.max_iterations, criterion=params.criterion, polish=bool(params.polish),
                   reference_speed=params.reference_speed if params.reference_speed is not None else params.plate_speed,
-                  rigid_fragments=bool(params.rigid_fragments), **_breaking(params))
+                  rigid_fragments=bool(params.rigid_fragments), threads=int(params.threads), **_breaking(params))
     if params.solver_method != "nlgs":
         world.set_solver(method=params.solver_method)
     _materials(world, params)
@@ -911,6 +919,8 @@ HELP = {
     "subgrain_mass": "compression: exact (each subgrain's own mass) or equal (every subgrain of a grain given the "
                      "grain's mean subgrain mass, inertia scaled with it: a conditioning experiment)",
     "reference_speed": "velocity criterion's reference speed V, m/s (default: plate_speed)",
+    "threads": "threads of each step's contact detection and assembly (0: every core; every count gives the "
+               "same bits; default 1)",
     "solver_method": "nlgs (sweeps, the default) or hybrid (NLGS + semismooth Newton; measured 20 CPU s per "
                      "loaded quick step: docs/design.md, Oedometer)",
     "young_modulus": "Young's modulus of elastic-brittle bonds, Pa (default: rigid bonds, the paper's model)",
