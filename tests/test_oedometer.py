@@ -317,7 +317,9 @@ def test_cli_end_to_end_and_resume_after_sigkill_is_bit_identical(tmp_path):
             with h5py.File(second, "r", locking=False) as h5:
                 serial = max(h5[g].attrs.get("serial", -1) for g in ("checkpoint_0", "checkpoint_1") if g in h5)
                 phase = [h5[g].attrs["phase"] for g in ("checkpoint_0", "checkpoint_1") if g in h5]
-        except (OSError, KeyError, ValueError):
+        except (OSError, KeyError, ValueError, RuntimeError):
+            # Read while the run writes (no locking): HDF5 may see a half-written structure (e.g.
+            # "addr overflow", a RuntimeError); poll again.
             continue
         if serial >= 2 and "compression" in phase:
             run.send_signal(signal.SIGKILL)
