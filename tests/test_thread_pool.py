@@ -46,6 +46,25 @@ def test_bonded_pile_same_bits_for_every_thread_count():
     assert run(bonded_pile(1), 40, threads=[1, 3, 2]) == first  # counts changed from step to step
 
 
+def _changing_counts(queue):
+    reference = run(bonded_pile(1), 60)
+    queue.put(all(run(bonded_pile(1), 60, threads=[1, 3, 2]) == reference for _ in range(8)))
+
+
+def test_counts_changed_every_step_neither_hang_nor_differ():
+    """A worker started after earlier loops (threads raised between steps) waits for the next loop:
+    before that fix, 4 such runs crashed or hung in 1 of 3 tries (a stale worker's extra count let loops overlap)."""
+    ctx = multiprocessing.get_context("fork")
+    queue = ctx.Queue()
+    child = ctx.Process(target=_changing_counts, args=(queue,))
+    child.start()
+    child.join(120)
+    if child.is_alive():
+        child.kill()
+        pytest.fail("stepping with the thread count changed every step hung (120 s)")
+    assert child.exitcode == 0 and queue.get(timeout=5)
+
+
 def test_pile_same_bits_for_every_thread_count():
     def pile(threads):
         world, _ = scenes.drop(n_tetrahedra=60, n_boxes=30, seed=5, dt=1e-3, threads=threads)

@@ -49,7 +49,11 @@ void ThreadPool::resize(int threads) {
   if (threads == this->threads() && GRAINBREAK_PROCESS_ID() == owner_) return;
   stop();
   owner_ = GRAINBREAK_PROCESS_ID();
-  for (int k = 1; k < threads; ++k) workers_.emplace_back([this] { work(); });
+  // A new worker waits for the loop after the last one started: with `seen` at 0 while
+  // generation_ > 0 it would run a loop that is over, or one loop twice, and its extra
+  // decrement of running_ could let the caller return while another worker still ran a block.
+  const unsigned long started = generation_;
+  for (int k = 1; k < threads; ++k) workers_.emplace_back([this, started] { work(started); });
 }
 
 void ThreadPool::take_blocks() {
@@ -65,8 +69,7 @@ void ThreadPool::take_blocks() {
   }
 }
 
-void ThreadPool::work() {
-  unsigned long seen = 0;
+void ThreadPool::work(unsigned long seen) {
   for (;;) {
     {
       std::unique_lock<std::mutex> lock(mutex_);

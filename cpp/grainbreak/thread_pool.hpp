@@ -39,7 +39,7 @@ class ThreadPool {
 
  private:
   void stop();
-  void work();        // a worker's loop
+  void work(unsigned long seen);  // a worker's loop; seen: the last loop started before it was
   void take_blocks();  // runs blocks of the current loop until none is left
 
   std::vector<std::thread> workers_;
