@@ -78,6 +78,7 @@ from pathlib import Path
 import numpy as np
 
 from .grains import diameter as _diameter
+from .world import CRITERIA
 
 __all__ = ["CrushResult", "crush", "default_load_rate", "largest_fragment_fraction", "rest_on_stable_face", "CrushingStudy", "StudyTable",
            "study", "run_study", "read_grains", "read_table", "plot_figure", "PRESETS", "PAPER_VALUES", "LMGC90_MEDIANS", "RATE_COEFFICIENT",
@@ -115,8 +116,6 @@ KINETIC_CHECK_EVERY = 10
 #: Warm starts of a crush (crush's warm_start) and the default.
 WARM_STARTS = ("scaled", "previous")
 WARM_START = "scaled"
-#: NLGS stopping criteria a World offers (MODEL.md §6).
-CRITERIA = ("siconos", "velocity")
 #: Sweep limit of a crush's NLGS solves (unconverged steps are counted, not warned). A step that
 #: reaches it has stalled near 1.05 x the tolerance (measured: the error after 100, 300, 1000, 2000
 #: and 5000 sweeps was the same to 2 %); 5000 instead cost 2 x the CPU (docs/design.md, Crushing).

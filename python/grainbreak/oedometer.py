@@ -61,6 +61,7 @@ import numpy as np
 
 from . import granulometry, results
 from ._core import ConvergenceWarning
+from .world import CRITERIA  # the oedometer names "siconos" for both of its Worlds
 
 __all__ = ["OedometerParameters", "PRESETS", "preset", "make_sample", "deposit", "run", "resume",
            "void_ratio", "state_hash", "read_curves", "CSV_COLUMNS"]
@@ -72,8 +73,6 @@ EXPERIMENT = "oedometer"
 CONTROLS = ("strain", "stress", "stress_implicit")
 #: Subgrain masses in compression: "exact" (each its own) or "equal" (a grain's mean, a conditioning experiment).
 SUBGRAIN_MASSES = ("exact", "equal")
-#: NLGS stopping criteria a World offers (MODEL.md §6); the oedometer names "siconos" for both of its Worlds.
-CRITERIA = ("siconos", "velocity")
 
 #: Columns of the curves CSV (MODEL.md §7), in order.
 CSV_COLUMNS = ("step", "time", "strain_v", "stress_v_top", "stress_v_bottom", "void_ratio", "bonds_remaining",

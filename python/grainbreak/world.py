@@ -7,6 +7,9 @@ from . import _core
 
 __all__ = ["World"]
 
+#: NLGS stopping criteria a World offers (MODEL.md §6): World(..., criterion=...), set_solver(criterion=...).
+CRITERIA = ("siconos", "velocity")
+
 
 def _cross(a, b):
     """Row-wise a x b of two #N by 3 arrays (np.cross costs ~100 us of overhead on a few rows,
